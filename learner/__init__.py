@@ -1,0 +1,1 @@
+"""Goal-SAGAIL and its baselines (DDPG+HER, DDPGfD+HER, Goal-GAIL) on gymnasium goal envs."""

@@ -1,0 +1,1 @@
+"""PyBullet Shadow Hand block-rotation environments; importing registers the gymnasium ids."""

@@ -1,0 +1,1 @@
+"""Teleoperation: hand sources, retargeting, recording, demo files, replay and analysis."""
