@@ -33,6 +33,9 @@ class GoalSpec:
     kind: str
     threshold: float
     ignore_position: bool = True
+    # Rotation tasks ignore position, except that a block which has left the palm never counts as success:
+    # the achieved position must stay within this many metres of the goal's (the palm's rest position).
+    position_tolerance: float | None = None
 
     def distance(self, ag, g) -> np.ndarray:
         if self.kind == "rotation":
@@ -45,6 +48,8 @@ class GoalSpec:
         ok = self.distance(ag, g) < self.threshold
         if self.kind == "rotation" and not self.ignore_position:
             ok &= position_distance(ag, g) < POSITION_THRESHOLD
+        if self.position_tolerance is not None:
+            ok &= position_distance(ag, g) < self.position_tolerance
         return ok
 
     def reward(self, ag, g) -> np.ndarray:
@@ -52,4 +57,5 @@ class GoalSpec:
         return self.success(ag, g).astype(np.float64) - 1.0
 
 
-BLOCK_ROTATION = GoalSpec(kind="rotation", threshold=ROTATION_THRESHOLD)
+ON_PALM_TOLERANCE = 0.04  # m
+BLOCK_ROTATION = GoalSpec(kind="rotation", threshold=ROTATION_THRESHOLD, position_tolerance=ON_PALM_TOLERANCE)

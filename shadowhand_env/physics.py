@@ -1,0 +1,197 @@
+"""PyBullet physics of the Shadow Hand and the block: loading, motors, stepping, state read-out.
+
+This is the only module that talks to pybullet. It knows nothing of goals or rewards (those live in
+`block_env`). Every call passes the client id, so several instances coexist in one process, each with
+its own DIRECT connection. Quaternions cross the boundary here: pybullet's (x,y,z,w) in, (w,x,y,z) out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from shadowhand_env import joints as J
+from shadowhand_env.kinematics import MOUNT_EULER, MOUNT_POSITION
+from shadowhand_env.rotations import from_euler, from_pybullet, to_pybullet
+from shadowhand_env.urdf import URDF_PATH
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Simulation settings; the defaults are the tuned ones (see README, 'Physics settings')."""
+
+    timestep: float = 0.002  # s; 20 substeps make the 25 Hz control step (Gymnasium-Robotics' timing)
+    substeps: int = 20
+    solver_iterations: int = 30
+    position_gain: float = 0.05  # pybullet's POSITION_CONTROL kp (per-substep error correction)
+    velocity_gain: float = 1.0
+    block_half_size: float = 0.025  # m
+    block_density: float = 567.0  # kg/m^3
+    block_friction: float = 1.0
+    hand_friction: float = 1.0
+    spinning_friction: float = 0.001
+    finger_contacts: bool = True  # fingertips collide with the palm and the thumb with the fingers
+    floor_height: float = -0.25  # m; catches a dropped block so its state stays bounded
+
+    @property
+    def control_dt(self) -> float:
+        return self.timestep * self.substeps
+
+
+PALM_SURFACE_Z = 0.0111  # m, world height of the palm's upper face at the rest wrist pose
+BLOCK_REST_XY = (0.008, -0.015)  # m, where a resting block sits: clear of the thumb's base
+
+
+class HandPhysics:
+    """One PyBullet world: a fixed-base Shadow Hand, palm up, and a free cube."""
+
+    def __init__(self, config: PhysicsConfig | None = None) -> None:
+        self.config = c = config or PhysicsConfig()
+        self.client = pb.connect(pb.DIRECT)
+        pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=c.timestep,
+            numSolverIterations=c.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=self.client,
+        )
+        mount_q = to_pybullet(from_euler(MOUNT_EULER))
+        self.hand = pb.loadURDF(
+            str(URDF_PATH), MOUNT_POSITION, mount_q, useFixedBase=True,
+            flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client,
+        )  # fmt: skip
+        n = pb.getNumJoints(self.hand, physicsClientId=self.client)
+        names = [pb.getJointInfo(self.hand, j, physicsClientId=self.client)[1].decode() for j in range(n)]
+        # Map by name, never by the order the parser returns.
+        self.joint_ids = [names.index(name) for name in J.JOINT_NAMES]
+        self.link_ids = {
+            pb.getJointInfo(self.hand, j, physicsClientId=self.client)[12].decode(): j for j in range(n)
+        }
+        self.link_ids["forearm"] = -1
+        info = [pb.getJointInfo(self.hand, j, physicsClientId=self.client) for j in self.joint_ids]
+        self.max_forces = np.array([i[10] for i in info])
+        for link in [-1, *range(n)]:
+            pb.changeDynamics(self.hand, link, lateralFriction=c.hand_friction,
+                              spinningFriction=c.spinning_friction, physicsClientId=self.client)  # fmt: skip
+        # Passive joints are held by the motors alone: turn off pybullet's default velocity motors.
+        pb.setJointMotorControlArray(self.hand, self.joint_ids, pb.VELOCITY_CONTROL,
+                                     forces=[0.0] * J.N_JOINTS, physicsClientId=self.client)  # fmt: skip
+        if c.finger_contacts:
+            self._enable_finger_contacts()
+        self.block = self._make_block()
+        if c.floor_height is not None:
+            plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=self.client)
+            self.floor = pb.createMultiBody(0, plane, basePosition=[0, 0, c.floor_height],
+                                            physicsClientId=self.client)  # fmt: skip
+        self._initial_state = pb.saveState(physicsClientId=self.client)
+
+    # -- construction ---------------------------------------------------------------------------------
+    def _make_block(self) -> int:
+        c = self.config
+        h = c.block_half_size
+        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[h, h, h], physicsClientId=self.client)
+        visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=[0.9, 0.5, 0.2, 1],
+                                      physicsClientId=self.client)  # fmt: skip
+        mass = c.block_density * (2 * h) ** 3
+        body = pb.createMultiBody(mass, shape, visual, basePosition=[0, 0, 0.1], physicsClientId=self.client)
+        pb.changeDynamics(body, -1, lateralFriction=c.block_friction, spinningFriction=c.spinning_friction,
+                          rollingFriction=0.0, linearDamping=0.0, angularDamping=0.0,
+                          physicsClientId=self.client)  # fmt: skip
+        return body
+
+    def _enable_finger_contacts(self) -> None:
+        """Self-collision is off for the hand (it costs ~2x in stepping); re-enable only the pairs that
+        matter for manipulation: finger middle/distal links against the palm, thumb against fingers."""
+        L = self.link_ids
+        fingers = [f"{p}{s}" for p in ("ff", "mf", "rf", "lf") for s in ("middle", "distal")]
+        thumb = ["thmiddle", "thdistal"]
+        pairs = [(f, "palm") for f in fingers + thumb] + [(t, f) for t in thumb for f in fingers]
+        for a, b in pairs:
+            pb.setCollisionFilterPair(self.hand, self.hand, L[a], L[b], 1, physicsClientId=self.client)
+
+    # -- control and stepping --------------------------------------------------------------------------
+    def set_joint_positions(self, q: np.ndarray) -> None:
+        for j, v in zip(self.joint_ids, q, strict=True):
+            pb.resetJointState(self.hand, j, float(v), 0.0, physicsClientId=self.client)
+
+    def command(self, joint_targets: np.ndarray) -> None:
+        """Position targets for all 24 joints (followers already copying their leader)."""
+        c = self.config
+        pb.setJointMotorControlArray(
+            self.hand, self.joint_ids, pb.POSITION_CONTROL,
+            targetPositions=joint_targets.tolist(), targetVelocities=[0.0] * J.N_JOINTS,
+            forces=self.max_forces.tolist(), positionGains=[c.position_gain] * J.N_JOINTS,
+            velocityGains=[c.velocity_gain] * J.N_JOINTS, physicsClientId=self.client,
+        )  # fmt: skip
+
+    def step(self) -> None:
+        for _ in range(self.config.substeps):
+            pb.stepSimulation(physicsClientId=self.client)
+
+    # -- block -----------------------------------------------------------------------------------------
+    def set_block_pose(self, position, quat_wxyz, remove_hand_block: bool = False) -> None:
+        pb.resetBasePositionAndOrientation(self.block, list(map(float, position)),
+                                           to_pybullet(quat_wxyz).tolist(), physicsClientId=self.client)
+        pb.resetBaseVelocity(self.block, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def hide_block(self) -> None:
+        """Move the block far away (for joint-tracking checks without an object)."""
+        self.set_block_pose([5.0, 5.0, -1.0], [1.0, 0, 0, 0])
+        pb.changeDynamics(self.block, -1, mass=0.0, physicsClientId=self.client)
+
+    # -- state -----------------------------------------------------------------------------------------
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = pb.getJointStates(self.hand, self.joint_ids, physicsClientId=self.client)
+        q = np.fromiter((s[0] for s in states), np.float64, J.N_JOINTS)
+        dq = np.fromiter((s[1] for s in states), np.float64, J.N_JOINTS)
+        return q, dq
+
+    def block_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position (3), quaternion w,x,y,z (4), linear velocity (3), angular velocity (3)."""
+        pos, orn = pb.getBasePositionAndOrientation(self.block, physicsClientId=self.client)
+        lin, ang = pb.getBaseVelocity(self.block, physicsClientId=self.client)
+        return np.array(pos), from_pybullet(np.array(orn)), np.array(lin), np.array(ang)
+
+    def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        s = pb.getLinkState(self.hand, self.link_ids["palm"], computeForwardKinematics=True,
+                            physicsClientId=self.client)  # fmt: skip
+        return np.array(s[4]), from_pybullet(np.array(s[5]))
+
+    def link_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """World pose (position, w,x,y,z) of every hand link frame, for replay and rendering."""
+        out = {}
+        base = pb.getBasePositionAndOrientation(self.hand, physicsClientId=self.client)
+        out["forearm"] = (np.array(base[0]), from_pybullet(np.array(base[1])))
+        for name, j in self.link_ids.items():
+            if j < 0:
+                continue
+            s = pb.getLinkState(self.hand, j, computeForwardKinematics=True, physicsClientId=self.client)
+            out[name] = (np.array(s[4]), from_pybullet(np.array(s[5])))
+        return out
+
+    def reset_world(self) -> None:
+        pb.restoreState(self._initial_state, physicsClientId=self.client)
+
+    def save(self) -> int:
+        return pb.saveState(physicsClientId=self.client)
+
+    def restore(self, state_id: int) -> None:
+        pb.restoreState(state_id, physicsClientId=self.client)
+
+    def render(self, width: int = 256, height: int = 256) -> np.ndarray:
+        view = pb.computeViewMatrix([0.25, -0.3, 0.3], [-0.01, -0.03, 0.02], [0, 0, 1])
+        proj = pb.computeProjectionMatrixFOV(45, width / height, 0.01, 2.0)
+        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
+                                             physicsClientId=self.client)  # fmt: skip
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy()
+
+    def close(self) -> None:
+        if self.client is not None and self.client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self.client)
+            except pb.error:
+                pass
+            self.client = -1
