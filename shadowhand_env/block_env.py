@@ -28,6 +28,7 @@ EPISODE_STEPS = 100
 SETTLE_STEPS = 10
 MAX_RESET_TRIES = 20
 MAX_EXTRA_SETTLE_STEPS = 40
+RESAMPLE_AFTER = 3
 REST_LINEAR_SPEED = 0.02  # m/s: below this (and the angular bound) a settled block counts as resting
 REST_ANGULAR_SPEED = 0.3  # rad/s
 
@@ -129,14 +130,18 @@ class ShadowHandBlockEnv(gym.Env):
             initial = _quat_option(options["initial_quat"], "initial_quat")
         if options.get("goal_quat") is not None:
             goal = _quat_option(options["goal_quat"], "goal_quat")
-        self.initial_quat = initial
         self.goal = np.concatenate([self.rest_block_position, goal])
         for tries in range(1, MAX_RESET_TRIES + 1):
             self._place(initial, rng)
             if self._block_at_rest():
                 break
+            # A few orientations (a block landing on an edge near the palm's rim) roll off whatever the
+            # position noise: after a few tries draw a new orientation, unless the caller fixed it.
+            if tries % RESAMPLE_AFTER == 0 and options.get("initial_quat") is None:
+                initial = sample_rotation(self.rotation_mode, rng)
         else:
             raise RuntimeError(f"reset: block did not settle on the palm in {MAX_RESET_TRIES} tries")
+        self.initial_quat = initial
         self.reset_tries = tries
         obs = self._observation()
         return obs, self._info(obs)

@@ -25,7 +25,9 @@ class PhysicsConfig:
     timestep: float = 0.002  # s; 20 substeps make the 25 Hz control step (Gymnasium-Robotics' timing)
     substeps: int = 20
     solver_iterations: int = 30
-    position_gain: float = 0.05  # pybullet's POSITION_CONTROL kp (per-substep error correction)
+    # PyBullet's POSITION_CONTROL gain is a per-substep error-correction fraction; stated per second so
+    # that changing the substep length keeps the servo's time constant (25/s -> 0.05 at 2 ms).
+    servo_rate: float = 25.0
     velocity_gain: float = 1.0
     block_half_size: float = 0.025  # m
     block_density: float = 567.0  # kg/m^3
@@ -34,6 +36,10 @@ class PhysicsConfig:
     spinning_friction: float = 0.001
     finger_contacts: bool = True  # fingertips collide with the palm and the thumb with the fingers
     floor_height: float = -0.25  # m; catches a dropped block so its state stays bounded
+
+    @property
+    def position_gain(self) -> float:
+        return min(1.0, self.servo_rate * self.timestep)
 
     @property
     def control_dt(self) -> float:
