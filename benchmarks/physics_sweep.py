@@ -18,14 +18,15 @@ from shadowhand_env import joints as J
 from shadowhand_env.physics import HandPhysics, PhysicsConfig
 
 SETTINGS = {
-    "20 x 2 ms, 30 it": {},
-    "20 x 2 ms, 10 it": {"solver_iterations": 10},
-    "10 x 4 ms, 30 it": {"substeps": 10, "timestep": 0.004},
-    "10 x 4 ms, 10 it": {"substeps": 10, "timestep": 0.004, "solver_iterations": 10},
-    "5 x 8 ms, 30 it": {"substeps": 5, "timestep": 0.008},
-    "5 x 8 ms, 10 it": {"substeps": 5, "timestep": 0.008, "solver_iterations": 10},
-    "5 x 8 ms, 10 it, no contacts": {"substeps": 5, "timestep": 0.008, "solver_iterations": 10,
-                                     "finger_contacts": False},
+    "10 x 4 ms, 15 it (default)": {},
+    "20 x 2 ms, 30 it": {"substeps": 20, "timestep": 0.002, "solver_iterations": 30},
+    "20 x 2 ms, 10 it": {"substeps": 20, "timestep": 0.002, "solver_iterations": 10},
+    "10 x 4 ms, 30 it": {"solver_iterations": 30},
+    "10 x 4 ms, 10 it": {"solver_iterations": 10},
+    "8 x 5 ms, 15 it": {"substeps": 8, "timestep": 0.005},
+    "5 x 8 ms, 15 it": {"substeps": 5, "timestep": 0.008},
+    "5 x 8 ms, 50 it, servo 18/s": {"substeps": 5, "timestep": 0.008, "solver_iterations": 50, "servo_rate": 18.0},
+    "10 x 4 ms, no finger contacts": {"finger_contacts": False},
 }
 
 

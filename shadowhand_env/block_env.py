@@ -137,14 +137,16 @@ class ShadowHandBlockEnv(gym.Env):
                 break
             # A few orientations (a block landing on an edge near the palm's rim) roll off whatever the
             # position noise: after a few tries draw a new orientation, unless the caller fixed it.
-            if tries % RESAMPLE_AFTER == 0 and options.get("initial_quat") is None:
-                initial = sample_rotation(self.rotation_mode, rng)
+            if tries % RESAMPLE_AFTER == 0:
+                fresh = sample_rotation(self.rotation_mode, rng)  # drawn either way: same stream
+                if options.get("initial_quat") is None:
+                    initial = fresh
         else:
             raise RuntimeError(f"reset: block did not settle on the palm in {MAX_RESET_TRIES} tries")
         self.initial_quat = initial
         self.reset_tries = tries
         obs = self._observation()
-        return obs, self._info(obs)
+        return obs, {**self._info(obs), "reset_tries": tries}
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
@@ -196,7 +198,8 @@ class ShadowHandBlockEnv(gym.Env):
 
     def _block_at_rest(self) -> bool:
         pos, _, lin, ang = self.physics.block_state()
-        return self._block_on_palm(pos) and np.linalg.norm(lin) < REST_LINEAR_SPEED and np.linalg.norm(ang) < REST_ANGULAR_SPEED
+        slow = np.linalg.norm(lin) < REST_LINEAR_SPEED and np.linalg.norm(ang) < REST_ANGULAR_SPEED
+        return bool(slow) and self._block_on_palm(pos)
 
     def _block_on_palm(self, block_pos: np.ndarray | None = None) -> bool:
         if block_pos is None:
@@ -226,4 +229,8 @@ def _quat_option(q, name: str) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-6:
         raise ValueError(f"options[{name!r}] must be a finite non-zero quaternion [w, x, y, z], got {q.tolist()}")
+    # A stored unit quaternion is used as it is: renormalising it would change its last bits, and the
+    # contact dynamics would amplify that into a different episode.
+    if abs(float(np.linalg.norm(q)) - 1.0) < 1e-9:
+        return -q if q[0] < 0 else q
     return canonical(q)

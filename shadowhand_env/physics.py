@@ -22,9 +22,11 @@ from shadowhand_env.urdf import URDF_PATH
 class PhysicsConfig:
     """Simulation settings; the defaults are the tuned ones (see README, 'Physics settings')."""
 
-    timestep: float = 0.002  # s; 20 substeps make the 25 Hz control step (Gymnasium-Robotics' timing)
-    substeps: int = 20
-    solver_iterations: int = 30
+    # 10 substeps of 4 ms make the 25 Hz control step. Gymnasium-Robotics uses 20 x 2 ms; here 4 ms
+    # steps with the servo rate below track as well and step 1.7-2x faster (benchmarks/physics_sweep.py).
+    timestep: float = 0.004  # s
+    substeps: int = 10
+    solver_iterations: int = 15
     # PyBullet's POSITION_CONTROL gain is a per-substep error-correction fraction; stated per second so
     # that changing the substep length keeps the servo's time constant (25/s -> 0.05 at 2 ms).
     servo_rate: float = 25.0
@@ -54,8 +56,15 @@ class HandPhysics:
     """One PyBullet world: a fixed-base Shadow Hand, palm up, and a free cube."""
 
     def __init__(self, config: PhysicsConfig | None = None) -> None:
-        self.config = c = config or PhysicsConfig()
+        self.config = config or PhysicsConfig()
         self.client = pb.connect(pb.DIRECT)
+        self._build()
+
+    def _build(self) -> None:
+        """Create the world from scratch. Every reset does this: `restoreState` leaves PyBullet's contact
+        caches from the previous episode behind, and then an episode depends on what ran before it."""
+        c = self.config
+        pb.resetSimulation(physicsClientId=self.client)
         pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
         pb.setPhysicsEngineParameter(
             fixedTimeStep=c.timestep,
@@ -92,7 +101,6 @@ class HandPhysics:
             plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=self.client)
             self.floor = pb.createMultiBody(0, plane, basePosition=[0, 0, c.floor_height],
                                             physicsClientId=self.client)  # fmt: skip
-        self._initial_state = pb.saveState(physicsClientId=self.client)
 
     # -- construction ---------------------------------------------------------------------------------
     def _make_block(self) -> int:
@@ -178,14 +186,29 @@ class HandPhysics:
             out[name] = (np.array(s[4]), from_pybullet(np.array(s[5])))
         return out
 
+    def set_state(self, observation: np.ndarray, joint_targets: np.ndarray | None = None) -> None:
+        """Put the world in the state a 61-dim observation describes (joints, block pose and velocity):
+        a planning copy mirrors the scene this way. Contact caches are not part of it."""
+        o = np.asarray(observation, dtype=np.float64)
+        for j, q, dq in zip(self.joint_ids, o[:24], o[24:48], strict=True):
+            pb.resetJointState(self.hand, j, float(q), float(dq), physicsClientId=self.client)
+        pb.resetBasePositionAndOrientation(self.block, o[54:57].tolist(), to_pybullet(o[57:61]).tolist(),
+                                           physicsClientId=self.client)  # fmt: skip
+        pb.resetBaseVelocity(self.block, o[48:51].tolist(), o[51:54].tolist(), physicsClientId=self.client)
+        if joint_targets is not None:
+            self.command(np.asarray(joint_targets, dtype=np.float64))
+
     def reset_world(self) -> None:
-        pb.restoreState(self._initial_state, physicsClientId=self.client)
+        self._build()
 
     def save(self) -> int:
         return pb.saveState(physicsClientId=self.client)
 
     def restore(self, state_id: int) -> None:
         pb.restoreState(state_id, physicsClientId=self.client)
+
+    def remove_state(self, state_id: int) -> None:
+        pb.removeState(state_id, physicsClientId=self.client)
 
     def render(self, width: int = 256, height: int = 256) -> np.ndarray:
         view = pb.computeViewMatrix([0.25, -0.3, 0.3], [-0.01, -0.03, 0.02], [0, 0, 1])

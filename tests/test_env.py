@@ -80,17 +80,28 @@ def test_determinism_bit_for_bit():
     actions = rng.uniform(-1, 1, (40, 20))
     a, b = make(), make()
     _rollout(b, 99, actions[:10])  # b has run another episode before: history must not matter
-    assert np.array_equal(_rollout(a, 7, actions), _rollout(b, 7, actions))
+    for seed in (7, 11, 29):  # seeds whose episodes once depended on PyBullet's stale contact caches
+        assert np.array_equal(_rollout(a, seed, actions), _rollout(b, seed, actions)), seed
     a.close(), b.close()
 
 
 def test_reset_options_reproduce_the_episode():
+    """reset(seed) always reproduces; passing what the seed sampled as options does too, unless that
+    reset had to draw a new orientation (the block rolled off a few times: a recorder then uses the seed)."""
+    from shadowhand_env.block_env import RESAMPLE_AFTER
+
     env = make("ShadowHandBlockRotateXYZ-v0")
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1, 1, (20, 20))
-    first = _rollout(env, 5, actions)
-    opts = {"initial_quat": env.initial_quat.tolist(), "goal_quat": env.goal[3:].tolist()}
-    assert np.array_equal(first, _rollout(env, 5, actions, options=opts))
+    checked = 0
+    for seed in range(8):
+        first = _rollout(env, seed, actions)
+        assert np.array_equal(first, _rollout(env, seed, actions))
+        if env.reset_tries <= RESAMPLE_AFTER:
+            opts = {"initial_quat": env.initial_quat.tolist(), "goal_quat": env.goal[3:].tolist()}
+            assert np.array_equal(first, _rollout(env, seed, actions, options=opts)), seed
+            checked += 1
+    assert checked >= 6
     env.close()
 
 

@@ -1,5 +1,9 @@
-"""Hand sources behind a registry: `make_source(name, **kwargs)`."""
+"""Hand sources behind a registry: `make_source(name, **kwargs)`.
 
-from teleop.sources.base import Source, SourceError, available, make_source, register
+Importing this package registers every built-in source: leap-replay, leap-live, joints, synthetic.
+"""
+
+from teleop.sources.base import Source, SourceError, available, make_source, register  # isort: skip
+from teleop.sources import joints, leap_live, leap_replay, synthetic  # noqa: F401, E402  (registration)
 
 __all__ = ["Source", "SourceError", "available", "make_source", "register"]

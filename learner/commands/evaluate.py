@@ -1,0 +1,25 @@
+"""`sagail evaluate`: success rate and mean return of a trained run; optionally record its rollouts."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--record", metavar="DIR", help="write the rollouts as MCAP demo files into DIR")
+    p.add_argument("--only-successful", action="store_true", help="with --record: keep successful ones")
+    p.add_argument("--seed", type=int, default=12345)
+
+
+def run(args) -> int:
+    from learner.evaluate import evaluate_run
+
+    if args.episodes < 1:
+        raise ValueError("--episodes must be at least 1")
+    res = evaluate_run(args.run_dir, args.episodes, args.record, args.seed, args.only_successful)
+    print(f"episodes {res.episodes} success_rate {res.success_rate:.3f} mean_return {res.mean_return:.2f}")
+    if args.record:
+        print(f"recorded {len(res.recorded)} episodes into {args.record}")
+    return 0

@@ -1,0 +1,54 @@
+"""`sagail train`: train one algorithm on one env into a run folder (a thin layer over learner.train)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from learner.config import ALGOS, PRESETS
+
+    p.add_argument("--algo", required=True, choices=ALGOS)
+    p.add_argument("--env", required=True, help="gymnasium goal-env id, e.g. ShadowHandBlockRotateZ-v0")
+    p.add_argument("--demos", help="folder of MCAP demo episodes (needed by the imitation algorithms)")
+    p.add_argument("--out", required=True, help="run folder (config.json, metrics.csv, checkpoint.pt)")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--seed", type=int, help="default 0 (a resumed run keeps its own)")
+    p.add_argument("--preset", default="paper", choices=list(PRESETS), help="run size (default: paper)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from checkpoint.pt with its saved settings (--epochs may extend it)",
+    )
+    p.add_argument("--authors-options", action="store_true",
+                   help="use the authors' code's choices where the paper is silent or differs")  # fmt: skip
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override any config field (repeatable), e.g. --set gail_mix=add")  # fmt: skip
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run(args) -> int:
+    from learner.config import AUTHORS_OPTIONS, make_config, parse_override
+    from learner.trainer import train
+
+    overrides = dict(AUTHORS_OPTIONS) if args.authors_options else {}
+    overrides.update(parse_override(s) for s in args.set)
+    overrides.update(algo=args.algo, env_id=args.env, out=args.out, seed=args.seed, demos=args.demos)
+    if args.epochs is not None:
+        overrides["epochs"] = args.epochs
+    elif args.resume and (Path(args.out) / "config.json").exists():  # keep the run's own length
+        overrides["epochs"] = json.loads((Path(args.out) / "config.json").read_text()).get("epochs")
+    if args.threads:
+        overrides["torch_threads"] = args.threads
+    if args.quiet:
+        overrides["progress"] = False
+    cfg = make_config(args.preset, **overrides)
+    result = train(cfg, resume=args.resume)
+    if result.metrics:
+        last = result.metrics[-1]
+        print(f"{result.run_dir}: epoch {last['epoch']} env_steps {last['env_steps']} "
+              f"success_rate {last['success_rate']:.3f}")  # fmt: skip
+    return 0

@@ -1,0 +1,99 @@
+"""Comparing runs: success against env steps, mean and spread over seeds, one line per algorithm.
+
+Runs are grouped by (env id, algorithm) from their config.json; seeds of a group are put on the env-step
+grid of the group's shortest run (np.interp, so groups with different logging still line up).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from learner.trainer import read_config, read_metrics
+
+
+def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
+    groups = defaultdict(list)
+    for d in run_dirs:
+        cfg = read_config(d)
+        if not (Path(d) / "metrics.csv").exists():
+            raise FileNotFoundError(f"{d} has no metrics.csv (has it finished an epoch?)")
+        rows = read_metrics(d)
+        if not rows:
+            raise ValueError(f"{d}/metrics.csv has no epochs yet")
+        steps = np.array([float(r["env_steps"]) for r in rows])
+        success = np.array([float(r["success_rate"]) for r in rows])
+        groups[(cfg.env_id, cfg.algo)].append((cfg.seed, steps, success))
+    return dict(groups)
+
+
+def summarize(groups) -> list[dict]:
+    table = []
+    for (env_id, algo), runs in sorted(groups.items()):
+        grid = min((r[1] for r in runs), key=len)
+        curves = np.stack([np.interp(grid, s, y) for _, s, y in runs])
+        mean = curves.mean(axis=0)
+        reach = np.flatnonzero(mean >= 0.5)
+        table.append({
+            "env_id": env_id, "algo": algo, "seeds": len(runs), "env_steps": int(grid[-1]),
+            "final_mean": float(mean[-1]), "final_std": float(curves[:, -1].std()),
+            "best_mean": float(mean.max()), "steps_to_0.5": int(grid[reach[0]]) if len(reach) else None,
+            "grid": grid, "mean": mean, "std": curves.std(axis=0),
+        })  # fmt: skip
+    return table
+
+
+def format_table(table: list[dict]) -> str:
+    lines = [f"{'env':<28} {'algo':<12} {'seeds':>5} {'env steps':>10} {'final success':>15} {'best':>6} "
+             f"{'steps to 0.5':>12}"]  # fmt: skip
+    for t in table:
+        reach = "-" if t["steps_to_0.5"] is None else str(t["steps_to_0.5"])
+        lines.append(
+            f"{t['env_id']:<28} {t['algo']:<12} {t['seeds']:>5} {t['env_steps']:>10} "
+            f"{t['final_mean']:>8.3f} ± {t['final_std']:<4.2f} {t['best_mean']:>6.3f} {reach:>12}"
+        )
+    return "\n".join(lines)
+
+
+def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = summarize(load_groups(run_dirs))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    envs = sorted({t["env_id"] for t in table})
+    fig, axes = plt.subplots(1, len(envs), figsize=(5.5 * len(envs), 3.6), dpi=100, squeeze=False)
+    for ax, env_id in zip(axes[0], envs, strict=True):
+        for t in (t for t in table if t["env_id"] == env_id):
+            line = ax.plot(t["grid"], t["mean"], label=f"{t['algo']} (n={t['seeds']})")[0]
+            lo, hi = np.clip(t["mean"] - t["std"], 0, 1), np.clip(t["mean"] + t["std"], 0, 1)
+            ax.fill_between(t["grid"], lo, hi, color=line.get_color(), alpha=0.2)
+        ax.set(title=env_id, xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    plot = out / "compare.png"
+    fig.savefig(plot)
+    plt.close(fig)
+    with open(out / "summary.csv", "w", newline="") as f:
+        keys = [
+            "env_id",
+            "algo",
+            "seeds",
+            "env_steps",
+            "final_mean",
+            "final_std",
+            "best_mean",
+            "steps_to_0.5",
+        ]
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        w.writerows(table)
+    return table, plot

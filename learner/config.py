@@ -1,0 +1,193 @@
+"""Training configuration: every setting of a run, its presets, and the authors'-code options.
+
+Defaults follow the paper's text; the choices of the authors' public code are one-flag options
+(`AUTHORS_OPTIONS`, or any field via `sagail train --set FIELD=VALUE`). Presets only resize the run:
+
+| field                | paper     | cpu (2 cores)  | smoke (tests) |
+|----------------------|-----------|----------------|---------------|
+| n_cycles (per epoch) | 50        | 10             | 2             |
+| episodes_per_cycle   | 40        | 4              | 2             |
+| num_envs             | 8         | 4              | 2             |
+| n_batches (policy)   | 40        | 40             | 2             |
+| batch_size           | 5120      | 256            | 16            |
+| disc_batches         | 40        | 10             | 2             |
+| disc_batch_size      | 512       | 256            | 16            |
+| n_test_episodes      | 100       | 10             | 2             |
+| hidden x layers      | 256 x 4   | 256 x 3        | 16 x 2        |
+| buffer_size (steps)  | 1e6       | 1e6            | 1e4           |
+| epochs               | 50        | 50             | 2             |
+
+cpu keeps the paper's 40 policy batches a cycle but at batch 256 (one 5120 update costs ~130 ms on
+2 cores, facts section 7) and collects 4 episodes a cycle instead of 40, so the ratio of sampled
+transitions to new env steps stays within ~2x of the paper's (25.6 vs 51 per step); it uses the
+authors' 3 x 256 nets and evaluates on 10 episodes. An epoch of cpu is 40 episodes, of paper 2000.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+ALGOS = ("ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail")
+IMITATION_ALGOS = ("ddpgfd-her", "goal-gail", "goal-sagail")
+GAIL_ALGOS = ("goal-gail", "goal-sagail")
+
+
+@dataclass
+class TrainConfig:
+    algo: str = "ddpg-her"
+    env_id: str = "PointReach-v0"
+    out: str = "runs/run"
+    demos: str | None = None  # MCAP demo folder (or a note when demos were passed in memory)
+    preset: str = "paper"
+    seed: int = 0
+    epochs: int = 50
+    # Algorithm 1's loop sizes
+    n_cycles: int = 50
+    episodes_per_cycle: int = 40
+    num_envs: int = 8
+    n_batches: int = 40
+    batch_size: int = 5120
+    disc_batches: int = 40
+    disc_batch_size: int = 512  # half expert, half agent transitions
+    n_test_episodes: int = 100
+    buffer_size: int = 1_000_000  # R_B capacity in transitions
+    # networks and DDPG (HER code values)
+    hidden: int = 256
+    layers: int = 4  # paper 4 x 256; authors' code 3 x 256
+    gamma: float = 0.98
+    polyak: float = 0.95
+    lr_actor: float = 1e-3
+    lr_critic: float = 1e-3
+    lr_disc: float = 1e-3
+    action_l2: float = 1.0
+    noise_eps: float = 0.2
+    random_eps: float = 0.3
+    replay_k: int = 4
+    clip_obs: float = 200.0
+    norm_clip: float = 5.0
+    target_update: str = "cycle"  # soft update once per cycle (HER code) or after every "batch"
+    q_clip: str = "auto"  # "auto": [-1/(1-g), delta_max/(1-g)] for GAIL rewards; "env": [-1/(1-g), 0]
+    # DDPGfD
+    ddpgfd_mode: str = "bc"  # "bc": BC loss + Q-filter (Nair et al.); "preload": demos in R_B only
+    prm_loss_weight: float = 1e-3
+    aux_loss_weight: float = 1.0 / 128
+    # GAIL reward and schedules
+    gail_mix: str = "paper"  # "paper": (1-d) r + d D; "add": r + d D (authors' code)
+    delta_schedule: str = "linear"  # linear | success | constant
+    delta_start: float = 0.5
+    delta_end: float = 0.0
+    expert_fraction_schedule: str = "linear"
+    expert_fraction_start: float = 0.5
+    expert_fraction_end: float = 0.0
+    anneal_epochs: int | None = None  # None: the run's epochs (resolved when the run starts)
+    expert_fraction_floor: str = "union"  # "union": never below R_E's share of R_E u R_B; "none"
+    # self-adaptive expert buffer
+    c_comb: float | None = None  # None: 0.02 position goals, 0.25 rotation goals
+    expert_cap_factor: int = 20  # R_E FIFO cap = factor x demos ...
+    expert_cap: int | None = None  # ... unless given (authors' hand runs: 10000 for 400 demos)
+    require_final_success: bool = False  # authors' code: success at the last step
+    trivial_return: float | None = None  # authors' code: -2 (returns >= it stay out of R_E)
+    # running
+    device: str = "cpu"  # "cpu", "cuda", "auto"
+    torch_threads: int | None = None
+    progress: bool = True
+    extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count)
+
+    def validate(self) -> TrainConfig:
+        choices = {
+            "algo": ALGOS, "target_update": ("cycle", "batch"), "q_clip": ("auto", "env"),
+            "ddpgfd_mode": ("bc", "preload"), "gail_mix": ("paper", "add"),
+            "delta_schedule": ("linear", "success", "constant"),
+            "expert_fraction_schedule": ("linear", "success", "constant"),
+            "expert_fraction_floor": ("union", "none"), "device": ("cpu", "cuda", "auto"),
+        }  # fmt: skip
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        for name in ("epochs", "n_cycles", "episodes_per_cycle", "num_envs", "batch_size", "n_test_episodes"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be at least 1")
+        return self
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown config field(s): {', '.join(sorted(unknown))}")
+        return cls(**d)
+
+
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    "cpu": dict(
+        n_cycles=10,
+        episodes_per_cycle=4,
+        num_envs=4,
+        n_batches=40,
+        batch_size=256,
+        disc_batches=10,
+        disc_batch_size=256,
+        n_test_episodes=10,
+        layers=3,
+    ),  # fmt: skip
+    "smoke": dict(
+        epochs=2,
+        n_cycles=2,
+        episodes_per_cycle=2,
+        num_envs=2,
+        n_batches=2,
+        batch_size=16,
+        disc_batches=2,
+        disc_batch_size=16,
+        n_test_episodes=2,
+        hidden=16,
+        layers=2,
+        buffer_size=10_000,
+        progress=False,
+    ),  # fmt: skip
+}
+
+AUTHORS_OPTIONS: dict = dict(
+    layers=3, delta_schedule="success", expert_fraction_schedule="success", gail_mix="add", q_clip="env",
+    ddpgfd_mode="preload", require_final_success=True, trivial_return=-2.0,
+)  # fmt: skip
+"""The authors' public code where it differs from the paper's text (facts section 1)."""
+
+
+def make_config(preset: str = "paper", **overrides) -> TrainConfig:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; available: {', '.join(PRESETS)}")
+    values = {**PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None}}
+    return TrainConfig.from_dict({"preset": preset, **values}).validate()
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """'FIELD=VALUE' -> (field, typed value) using the field's declared default type."""
+    if "=" not in text:
+        raise ValueError(f"--set needs FIELD=VALUE, got {text!r}")
+    key, raw = text.split("=", 1)
+    key = key.strip().replace("-", "_")
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    if key not in fields:
+        raise ValueError(f"unknown config field {key!r}")
+    default = getattr(TrainConfig(), key)
+    if raw.lower() in ("none", "null"):
+        return key, None
+    if isinstance(default, bool):
+        if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise ValueError(f"{key} needs true or false, got {raw!r}")
+        return key, raw.lower() in ("true", "1", "yes")
+    if isinstance(default, int) or key in ("anneal_epochs", "expert_cap", "torch_threads"):
+        return key, int(raw)
+    if isinstance(default, float) or key in ("c_comb", "trivial_return"):
+        return key, float(raw)
+    return key, raw

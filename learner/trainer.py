@@ -1,0 +1,526 @@
+"""The training loop of Goal-SAGAIL and its baselines, in the order of the paper's Algorithm 1.
+
+    for epoch:                                     delta, expert share from their schedules
+      for cycle (50):
+        collect 40 episodes with exploration       (pi + N(0, 0.2), random action w.p. 0.3)
+        route each episode to R_E or R_B           (Goal-SAGAIL's selection rule; others: all to R_B)
+        update the obs/goal normalisers
+        train D on R_E vs R_B (40 x 512)           (Goal-GAIL / Goal-SAGAIL)
+        update the policy with HER (40 x 5120)     (reward (1 - delta) r + delta D; BC for DDPGfD)
+        soft-update the target networks
+      evaluate (100 episodes, no noise), log a metrics row, checkpoint
+
+`train(config)` is the entry point; `sagail train` is a thin layer over it. The four algorithms differ
+only in where demos go and which terms are on, so they share this one loop:
+  ddpg-her     R_B only.
+  ddpgfd-her   demos in R_E; a share of each batch from R_E with a Q-filtered BC loss; or
+               ddpgfd_mode="preload": demos only pre-loaded into R_B (the authors' baseline).
+  goal-gail    demos in R_E (fixed); D(s, g, a) trained R_E vs R_B; GAIL reward; batch share from R_E.
+  goal-sagail  goal-gail + successful episodes routed into R_E by the selection rule; R_E FIFO-capped.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learner.buffer import EpisodeBuffer
+from learner.config import GAIL_ALGOS, IMITATION_ALGOS, TrainConfig
+from learner.ddpg import DDPG, DDPGParams
+from learner.demos import load_demo_dir, validate_demos
+from learner.discriminator import Discriminator, gail_reward
+from learner.envs import C_COMB_DEFAULT, EnvInfo, env_info, make_env
+from learner.her import concat, future_p, gather, her_indices, sample_her
+from learner.rollout import EpisodeBatch, rollout_episodes
+from learner.schedules import Schedule
+from learner.selection import Route, select_for_expert
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.csv"
+FORMAT = "goal-sagail-checkpoint/1"
+ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
+COLUMNS = [
+    "epoch", "env_steps", "success_rate", "mean_return", "train_success_rate", "gail_weight",
+    "expert_batch_fraction", "expert_buffer_episodes", "agent_buffer_episodes", *ROUTE_COLUMNS,
+    "critic_loss", "actor_loss", "q_mean", "bc_loss", "q_filter_pass", "disc_loss", "disc_expert_acc",
+    "disc_agent_acc", "wall_time_s", "epoch_time_s",
+]  # fmt: skip
+TIME_COLUMNS = ("wall_time_s", "epoch_time_s")
+_STAT_COLUMNS = {
+    "critic_loss": "train/critic_loss", "actor_loss": "train/actor_loss", "q_mean": "train/q_mean",
+    "bc_loss": "train/bc_loss", "q_filter_pass": "train/q_filter_pass", "disc_loss": "disc/loss",
+    "disc_expert_acc": "disc/expert_acc", "disc_agent_acc": "disc/agent_acc",
+}  # fmt: skip
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be resumed from; reported, never silently restarted."""
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    metrics: list[dict]
+
+    @property
+    def final_success(self) -> float:
+        return float(self.metrics[-1]["success_rate"]) if self.metrics else float("nan")
+
+
+def train(config: TrainConfig, demos=None, resume: bool = False, stop_after_epoch: int | None = None):
+    """Run (or resume) a training run into config.out; `demos` may be a list of Episodes instead of
+    config.demos (a folder). `stop_after_epoch` ends the call early, as an interruption would."""
+    return Trainer(config, demos=demos, resume=resume).run(stop_after_epoch)
+
+
+def _to_torch(obj):
+    """Checkpoint payload as tensors/containers only, so it loads with torch.load(weights_only=True)."""
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, dict):
+        return {k: _to_torch(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_to_torch(v) for v in obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def read_checkpoint(run_dir: Path) -> dict:
+    path = Path(run_dir) / CHECKPOINT
+    if not path.exists():
+        raise CheckpointError(f"cannot resume: no {CHECKPOINT} in {run_dir}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a damaged file
+        why = (str(exc).strip().splitlines() or [""])[0][:200]
+        raise CheckpointError(f"cannot resume: {path} is unreadable ({type(exc).__name__}: {why})") from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"cannot resume: {path} is not a {FORMAT} checkpoint")
+    return state
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, demos=None, resume: bool = False):
+        self.run_dir = Path(config.out)
+        self.state = None
+        if resume:
+            self.state = read_checkpoint(self.run_dir)
+            config = self._resumed_config(config, self.state["config"])
+        elif (self.run_dir / CHECKPOINT).exists() or (self.run_dir / METRICS).exists():
+            raise ValueError(f"{self.run_dir} already holds a run; pass --resume or choose another --out")
+        cfg = self.cfg = config.validate()
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        device = cfg.device
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = device
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+
+        self.envs = [make_env(cfg.env_id) for _ in range(cfg.num_envs)]
+        try:
+            self._setup(cfg, demos, device)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+    def _setup(self, cfg: TrainConfig, demos, device: str) -> None:
+        info = self.info = env_info(self.envs[0], cfg.env_id)
+        self.family = info.family
+        self.c_comb = cfg.c_comb if cfg.c_comb is not None else C_COMB_DEFAULT[self.family.kind]
+        self.p_future = future_p(cfg.replay_k)
+        imitation = cfg.algo in IMITATION_ALGOS
+        self.gail = cfg.algo in GAIL_ALGOS
+        self.preload = cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "preload"
+
+        if self.state is None:
+            demo_eps = self._demos(demos) if imitation else []
+            n_demos = len(demo_eps)
+            cfg.extra = {**cfg.extra, "n_demos": n_demos}
+            if cfg.anneal_epochs is None:
+                cfg.anneal_epochs = cfg.epochs
+        else:
+            demo_eps, n_demos = [], int(cfg.extra.get("n_demos", 0))
+        demo_len = max([len(e) for e in demo_eps], default=0)
+        expert_horizon = int(cfg.extra.get("expert_horizon", max(info.horizon, demo_len)))
+        cfg.extra["expert_horizon"] = expert_horizon
+
+        dims = (info.obs_dim, info.goal_dim, info.act_dim)
+        rb_horizon = expert_horizon if self.preload else info.horizon
+        self.R_B = EpisodeBuffer(max(1, cfg.buffer_size // info.horizon), rb_horizon, *dims)
+        self.R_E = None
+        if imitation and not self.preload:
+            cap = n_demos
+            if cfg.algo == "goal-sagail":
+                cap = cfg.expert_cap or cfg.expert_cap_factor * n_demos
+            self.R_E = EpisodeBuffer(max(1, cap), expert_horizon, *dims)
+
+        delta_max = max(cfg.delta_start, cfg.delta_end) if self.gail else 0.0
+        q_hi = delta_max / (1.0 - cfg.gamma) if cfg.q_clip == "auto" else 0.0
+        params = DDPGParams(
+            gamma=cfg.gamma, polyak=cfg.polyak, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
+            action_l2=cfg.action_l2, hidden=cfg.hidden, layers=cfg.layers, q_lo=-1.0 / (1.0 - cfg.gamma),
+            q_hi=q_hi, bc_loss=cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "bc",
+            prm_loss_weight=cfg.prm_loss_weight, aux_loss_weight=cfg.aux_loss_weight, clip_obs=cfg.clip_obs,
+            norm_clip=cfg.norm_clip,
+        )  # fmt: skip
+        self.agent = DDPG(*dims, info.max_u, params, device)
+        self.disc = (
+            Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device)
+            if self.gail
+            else None
+        )
+        anneal = cfg.anneal_epochs or cfg.epochs
+        self.delta_schedule = Schedule(cfg.delta_schedule, cfg.delta_start, cfg.delta_end, anneal)
+        self.fraction_schedule = Schedule(
+            cfg.expert_fraction_schedule, cfg.expert_fraction_start, cfg.expert_fraction_end, anneal
+        )
+
+        self.epoch, self.env_steps, self.last_success, self.wall_time = 0, 0, 0.0, 0.0
+        self.metrics: list[dict] = []
+        if self.state is not None:
+            self._restore(self.state)
+        else:
+            self._add_demos(demo_eps)
+
+    # -- setup ---------------------------------------------------------------------------------------
+    def _resumed_config(self, given: TrainConfig, saved: dict) -> TrainConfig:
+        cfg = TrainConfig.from_dict(saved)
+        for name in ("algo", "env_id"):
+            if getattr(given, name) != getattr(cfg, name):
+                raise ValueError(
+                    f"cannot resume {self.run_dir}: it was trained with {name}={getattr(cfg, name)!r}, "
+                    f"not {getattr(given, name)!r}"
+                )
+        cfg.epochs = max(given.epochs, 1)
+        cfg.progress, cfg.torch_threads = given.progress, given.torch_threads or cfg.torch_threads
+        return cfg
+
+    def _demos(self, demos) -> list:
+        cfg, info = self.cfg, None
+        if demos is None:
+            if not cfg.demos:
+                raise ValueError(f"{cfg.algo} learns from demonstrations: pass --demos DIR")
+            demos = load_demo_dir(cfg.demos)
+            where = cfg.demos
+        else:
+            demos = list(demos)
+            where = "the given demo list"
+            if not cfg.demos:
+                cfg.demos = f"<{len(demos)} episodes passed in memory>"
+        if not demos:
+            raise ValueError(f"{cfg.algo} learns from demonstrations, but {where} holds no episodes")
+        info = env_info(self.envs[0], cfg.env_id)
+        validate_demos(demos, cfg.env_id, info.obs_dim, info.goal_dim, info.act_dim)
+        return demos
+
+    def _add_demos(self, demo_eps) -> None:
+        if not demo_eps:
+            return
+        target = self.R_B if self.preload else self.R_E
+        target.add_episode_list(demo_eps)
+        # normalise with the demos' statistics from the start (HER-sampled, like every later update)
+        n = sum(len(e) for e in demo_eps)
+        self._update_normalizers(target, n)
+
+    # -- Algorithm 1 ---------------------------------------------------------------------------------
+    def run(self, stop_after_epoch: int | None = None) -> TrainResult:
+        cfg = self.cfg
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        _atomic_write(self.run_dir / "config.json", (cfg.to_json() + "\n").encode())
+        session_start, session_epochs = time.perf_counter(), 0
+        try:
+            while self.epoch < cfg.epochs:
+                t0 = time.perf_counter()
+                row = self._epoch(session_start, session_epochs)
+                self.wall_time += time.perf_counter() - t0
+                row["wall_time_s"], row["epoch_time_s"] = (
+                    round(self.wall_time, 3),
+                    round(time.perf_counter() - t0, 3),
+                )
+                self.metrics.append(row)
+                self.epoch += 1
+                session_epochs += 1
+                self._save()
+                self._log_epoch(row)
+                if stop_after_epoch is not None and self.epoch >= stop_after_epoch:
+                    break
+        finally:
+            self.close()
+        return TrainResult(self.run_dir, self.metrics)
+
+    def _epoch(self, session_start: float, session_epochs: int) -> dict:
+        cfg, epoch = self.cfg, self.epoch
+        # schedules: delta_GAIL and the expert share of the policy batch, once per epoch
+        delta = self.delta_schedule.value(epoch, self.last_success) if self.gail else 0.0
+        uses_expert = self.R_E is not None
+        fraction = self.fraction_schedule.value(epoch, self.last_success) if uses_expert else 0.0
+        routes = np.zeros(len(Route), np.int64)
+        stats: dict[str, list[float]] = {}
+        train_success, used_fractions = [], []
+        for cycle in range(cfg.n_cycles):
+            # 1. collect episodes_per_cycle episodes with the exploring policy
+            batch = self._collect(cfg.episodes_per_cycle, explore=True)
+            self.env_steps += batch.n * self.info.horizon
+            train_success.append(batch.successes[:, -1])
+            # 2. route each episode to R_E or R_B
+            to_expert = self._route(batch, routes)
+            self._store(batch, to_expert)
+            # 3. normalisers from HER samples of the new episodes
+            self._update_normalizers(batch, batch.n * self.info.horizon)
+            # 4. discriminator: R_E (expert) vs R_B (agent) transitions, both HER-relabelled
+            if self.gail and len(self.R_B) and len(self.R_E):
+                for _ in range(cfg.disc_batches):
+                    half = max(1, cfg.disc_batch_size // 2)
+                    expert = sample_her(self.R_E, half, self.rng, self.family.reward, self.p_future)
+                    agent = sample_her(self.R_B, half, self.rng, self.family.reward, self.p_future)
+                    _push(stats, self.disc.update(expert, agent, self.agent.o_norm, self.agent.g_norm))
+            # 5. policy updates with HER on R_B u R_E
+            frac_eff = self._expert_fraction(fraction)
+            used_fractions.append(frac_eff)
+            for _ in range(cfg.n_batches):
+                _push(stats, self._policy_update(delta, frac_eff))
+                if cfg.target_update == "batch":
+                    self.agent.update_targets()
+            # 6. target networks
+            if cfg.target_update == "cycle":
+                self.agent.update_targets()
+            self._progress(cycle, session_start, session_epochs)
+        # 7. evaluate the deterministic policy
+        success, mean_return = self.evaluate(cfg.n_test_episodes)
+        self.last_success = success
+        row = {
+            "epoch": epoch + 1, "env_steps": self.env_steps, "success_rate": success,
+            "mean_return": mean_return, "train_success_rate": float(np.mean(np.concatenate(train_success))),
+            "gail_weight": delta, "expert_batch_fraction": float(np.mean(used_fractions)),
+            "expert_buffer_episodes": len(self.R_E) if self.R_E is not None else 0,
+            "agent_buffer_episodes": len(self.R_B),
+        }  # fmt: skip
+        row.update({col: int(c) for col, c in zip(ROUTE_COLUMNS, routes, strict=True)})
+        for col, key in _STAT_COLUMNS.items():
+            row[col] = float(np.mean(stats[key])) if key in stats else ""
+        return row
+
+    def _collect(self, n_episodes: int, explore: bool) -> EpisodeBatch:
+        cfg, parts = self.cfg, []
+        if explore:
+            policy = lambda o, ag, g: self.agent.act(o, g, self.rng, cfg.noise_eps, cfg.random_eps)  # noqa: E731
+        else:
+            policy = lambda o, ag, g: self.agent.act(o, g)  # noqa: E731
+        left = n_episodes
+        while left > 0:
+            envs = self.envs[: min(left, len(self.envs))]
+            seeds = self.rng.integers(0, 2**31 - 1, len(envs))
+            parts.append(rollout_episodes(envs, self.info.horizon, policy, seeds, self.family.success))
+            left -= len(envs)
+        return EpisodeBatch(*(np.concatenate(xs) for xs in zip(*(_fields(p) for p in parts), strict=True)))
+
+    def _route(self, batch: EpisodeBatch, routes: np.ndarray) -> np.ndarray:
+        """Goal-SAGAIL's self-adaptive expert buffer: which new episodes join R_E (others: R_B)."""
+        if self.cfg.algo != "goal-sagail":
+            return np.zeros(batch.n, bool)
+        n = len(self.R_E)
+        gp = np.stack([batch.ag[:, 0], batch.g[:, 0]], axis=1)
+        sel = select_for_expert(
+            gp, batch.returns, batch.successes.any(axis=1), batch.successes[:, -1],
+            self.R_E.goal_pair[:n], self.R_E.returns[:n], self.family.distance, self.c_comb,
+            self.cfg.require_final_success, self.cfg.trivial_return,
+        )  # fmt: skip
+        routes += np.bincount(sel.route, minlength=len(Route))
+        return sel.to_expert
+
+    def _store(self, batch: EpisodeBatch, to_expert: np.ndarray) -> None:
+        for buffer, keep in ((self.R_E, to_expert), (self.R_B, ~to_expert)):
+            if keep.any():
+                buffer.add(batch.obs[keep], batch.ag[keep], batch.g[keep], batch.u[keep], batch.returns[keep])
+
+    def _update_normalizers(self, source, n_samples: int) -> None:
+        lengths = getattr(source, "lengths", None)
+        lengths = lengths[: len(source)] if lengths is not None else np.full(source.n, self.info.horizon)
+        idx = her_indices(self.rng, lengths, n_samples, self.p_future)
+        tr = gather(source, idx, self.family.reward)
+        self.agent.o_norm.update(tr.o)
+        self.agent.g_norm.update(tr.g)
+
+    def _expert_fraction(self, scheduled: float) -> float:
+        """Share of each policy batch from R_E: the schedule, floored (by default) at R_E's share of all
+        stored transitions, so annealing ends at uniform sampling of R_B u R_E rather than ignoring R_E."""
+        if self.R_E is None or len(self.R_E) == 0:
+            return 0.0
+        if self.cfg.expert_fraction_floor == "union":
+            n_e, n_b = self.R_E.n_transitions, self.R_B.n_transitions
+            scheduled = max(scheduled, n_e / max(1, n_e + n_b))
+        return float(scheduled)
+
+    def _policy_update(self, delta: float, fraction: float) -> dict:
+        cfg, B = self.cfg, self.cfg.batch_size
+        n_e = int(round(fraction * B)) if self.R_E is not None and len(self.R_E) else 0
+        if len(self.R_B) == 0:
+            n_e = B
+        parts = []
+        if n_e:
+            parts.append(sample_her(self.R_E, n_e, self.rng, self.family.reward, self.p_future))
+        if B - n_e:
+            parts.append(sample_her(self.R_B, B - n_e, self.rng, self.family.reward, self.p_future))
+        batch = concat(parts)
+        is_demo = np.arange(B) < n_e
+        reward = batch.r
+        if self.gail and delta > 0:  # r = (1 - delta) r_env + delta D(s, g, a)  (paper's reward mix)
+            d = self.disc.prob_expert(batch, self.agent.o_norm, self.agent.g_norm)
+            reward = gail_reward(batch.r, d, delta, cfg.gail_mix).astype(np.float32)
+        return self.agent.update(batch, reward, is_demo)
+
+    def evaluate(self, n_episodes: int) -> tuple[float, float]:
+        batch = self._collect(n_episodes, explore=False)
+        return float(np.mean(batch.successes[:, -1])), float(np.mean(batch.returns))
+
+    # -- persistence ---------------------------------------------------------------------------------
+    def _save(self) -> None:
+        state = {
+            "format": FORMAT, "config": self.cfg.to_dict(), "epoch": self.epoch, "env_steps": self.env_steps,
+            "last_success": self.last_success, "wall_time": self.wall_time, "metrics": self.metrics,
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "agent": self.agent.state_dict(), "disc": self.disc.state_dict() if self.disc else None,
+            "R_B": self.R_B.state_dict(), "R_E": self.R_E.state_dict() if self.R_E is not None else None,
+        }  # fmt: skip
+        tmp = self.run_dir / (CHECKPOINT + ".partial")
+        torch.save(_to_torch(state), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
+        os.replace(tmp, self.run_dir / CHECKPOINT)
+        _atomic_write(self.run_dir / METRICS, _metrics_csv(self.metrics).encode())
+        try:
+            plot_learning_curve(self.metrics, self.run_dir / "learning_curve.png", self.cfg.algo)
+        except Exception as exc:  # a plot must never kill a run
+            print(f"warning: could not draw the learning curve: {exc}", file=sys.stderr)
+
+    def _restore(self, state: dict) -> None:
+        try:
+            self.epoch, self.env_steps = int(state["epoch"]), int(state["env_steps"])
+            self.last_success, self.wall_time = float(state["last_success"]), float(state["wall_time"])
+            self.metrics = [dict(r) for r in state["metrics"]]
+            self.rng.bit_generator.state = state["rng"]
+            torch.set_rng_state(state["torch_rng"])
+            self.agent.load_state_dict(state["agent"])
+            if self.disc is not None:
+                self.disc.load_state_dict(state["disc"])
+            self.R_B.load_state_dict(state["R_B"])
+            if self.R_E is not None:
+                self.R_E.load_state_dict(state["R_E"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise CheckpointError(f"cannot resume from {self.run_dir / CHECKPOINT}: {exc}") from exc
+
+    # -- output --------------------------------------------------------------------------------------
+    def _progress(self, cycle: int, session_start: float, session_epochs: int) -> None:
+        if not self.cfg.progress or not sys.stderr.isatty():
+            return
+        cfg = self.cfg
+        done = session_epochs * cfg.n_cycles + cycle + 1
+        left = (cfg.epochs - self.epoch - 1) * cfg.n_cycles + (cfg.n_cycles - cycle - 1)
+        eta = (time.perf_counter() - session_start) / done * left
+        sys.stderr.write(
+            f"\r{cfg.algo} epoch {self.epoch + 1}/{cfg.epochs} cycle {cycle + 1}/{cfg.n_cycles} "
+            f"success {self.last_success:.2f} ETA {_hms(eta)}   "
+        )
+        sys.stderr.flush()
+
+    def _log_epoch(self, row: dict) -> None:
+        if not self.cfg.progress:
+            return
+        lead = "\r" if sys.stderr.isatty() else ""
+        print(
+            f"{lead}{self.cfg.algo} epoch {row['epoch']}/{self.cfg.epochs} steps {row['env_steps']} "
+            f"success {row['success_rate']:.2f} return {row['mean_return']:.1f} "
+            f"R_E {row['expert_buffer_episodes']} ({row['wall_time_s']:.0f}s)",
+            file=sys.stderr,
+        )
+
+
+def _push(stats: dict, values: dict) -> None:
+    for k, v in values.items():
+        stats.setdefault(k, []).append(v)
+
+
+def _fields(b: EpisodeBatch):
+    return (b.obs, b.ag, b.g, b.u, b.rewards, b.successes)
+
+
+def _hms(seconds: float) -> str:
+    s = int(seconds)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def _metrics_csv(rows: list[dict]) -> str:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _fmt(row.get(k, "")) for k in COLUMNS})
+    return out.getvalue()
+
+
+def _fmt(v):
+    return repr(float(v)) if isinstance(v, float) else v
+
+
+def read_metrics(run_dir) -> list[dict]:
+    with open(Path(run_dir) / METRICS, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def read_config(run_dir) -> TrainConfig:
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
+    return TrainConfig.from_dict(json.loads(path.read_text()))
+
+
+def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
+    ax.plot([float(r["env_steps"]) for r in rows], [float(r["success_rate"]) for r in rows], marker="o", ms=3)
+    ax.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".partial.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def build_policy(run_dir) -> tuple[TrainConfig, EnvInfo, DDPG]:
+    """The trained agent of a run folder (for `sagail evaluate` and demo generation)."""
+    state = read_checkpoint(Path(run_dir))
+    cfg = TrainConfig.from_dict(state["config"])
+    env = make_env(cfg.env_id)
+    try:
+        info = env_info(env, cfg.env_id)
+    finally:
+        env.close()
+    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip)
+    agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
+    agent.load_state_dict(state["agent"])
+    return cfg, info, agent

@@ -1,0 +1,423 @@
+"""The demo-distribution analysis: how hard were the goals, and how long did the demonstrator hold them.
+
+Why these numbers: Goal-SAGAIL's expert selection compares goal pairs (g_init, g_d), and the paper's point
+about human demos is that they cover mostly short goal distances and hold the goal only ~24% of the
+time (an RL agent ~85%). So per set we report
+  - the density of d(g_init, g_d) over fixed bins (g_init = achieved goal at t = 0, g_d = desired goal;
+    d = rotation angle, `shadowhand_env.goals.rotation_distance`), so sets of any size compare;
+  - per episode: the fraction of steps at the goal (info["is_success"] as recorded), the longest
+    continuous hold, the first success step, the length; and the set's means;
+  - with a recorder's session.json beside the files: the kept rate (kept / attempted) and, where the
+    per-attempt goal distances are known, the kept rate per distance bin.
+
+Bins: `GOAL_DISTANCE_BIN_EDGES`, 12 equal bins of 15° over [0, π]; the last bin is closed, so d = π
+counts. Density = count / (episodes x bin width), so it integrates to 1 over [0, π].
+
+summary.json: the top level describes all episodes of all sets together (with one set: that set);
+`sets` holds the same keys per set, in the order given. Work is batched over episodes (numpy), so the
+cost is the MCAP decoding, which is the reader's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shadowhand_env.goals import rotation_distance
+from teleop.episodes import Episode
+
+N_BINS = 12
+GOAL_DISTANCE_BIN_EDGES = np.linspace(0.0, np.pi, N_BINS + 1)  # 15° bins over [0, π]
+SESSION_FILE = "session.json"  # the recorder's (teleop.record.SESSION_FILE)
+SUMMARY_FORMAT = "goal-sagail-analysis/1"
+
+
+@dataclass
+class SetAnalysis:
+    """One demo set: per-episode arrays (index i = episode i of `files`) and the set's aggregates."""
+
+    name: str
+    source: str
+    files: list[str]
+    goal_distance: np.ndarray  # (N,) rad, d(g_init, g_d)
+    length: np.ndarray  # (N,) control steps
+    success_steps: np.ndarray  # (N,)
+    longest_hold: np.ndarray  # (N,) longest run of consecutive successes
+    first_success_step: np.ndarray  # (N,) -1 where never reached
+    errors: list[tuple[str, str]] = field(default_factory=list)
+    session: dict[str, Any] | None = None  # kept-rate report from session.json, where present
+
+    @property
+    def n(self) -> int:
+        return int(self.goal_distance.size)
+
+    @property
+    def time_at_goal_fraction(self) -> np.ndarray:
+        return self.success_steps / np.maximum(self.length, 1)
+
+
+def goal_distance_density(distances, edges: np.ndarray = GOAL_DISTANCE_BIN_EDGES) -> np.ndarray:
+    """Probability density of the distances over the bins (zeros for an empty set)."""
+    d = np.asarray(distances, dtype=np.float64).reshape(-1)
+    counts, _ = np.histogram(np.clip(d, edges[0], edges[-1]), bins=edges)
+    if d.size == 0:
+        return np.zeros(len(edges) - 1)
+    return counts / (d.size * np.diff(edges))
+
+
+def hold_arrays(successes: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Length, success count, longest run of successes and first success (-1: never), batched.
+
+    Same definitions as `teleop.hold.hold_stats` (a test checks they agree), computed on one padded
+    (N, T_max) matrix: the running-hold counter is a loop over T, each step a vector op over episodes.
+    """
+    n = len(successes)
+    lengths = np.fromiter((len(s) for s in successes), np.int64, n)
+    t_max = int(lengths.max()) if n else 0
+    S = np.zeros((n, t_max), dtype=bool)
+    for i, s in enumerate(successes):
+        S[i, : lengths[i]] = s
+    counts = S.sum(axis=1)
+    run = np.zeros(n, np.int64)
+    best = np.zeros(n, np.int64)
+    for t in range(t_max):
+        run = (run + 1) * S[:, t]
+        np.maximum(best, run, out=best)
+    any_success = S.any(axis=1)
+    first = np.where(any_success, np.argmax(S, axis=1) if t_max else 0, -1)
+    return lengths, counts.astype(np.int64), best, first.astype(np.int64)
+
+
+def analyze_episodes(
+    episodes: Sequence[Episode], name: str = "demos", source: str = "", errors=None
+) -> SetAnalysis:
+    """Per-episode numbers of one set of Episodes (what `load_episodes` returned)."""
+    eps = list(episodes)
+    for ep in eps:
+        if ep.achieved_goals.shape[-1] != 7 or len(ep) == 0:
+            raise ValueError(f"{ep.path or name}: needs 7-d rotation goals and at least one step")
+    if eps:
+        g_init = np.stack([ep.achieved_goals[0] for ep in eps])
+        g_d = np.stack([ep.desired_goals[0] for ep in eps])
+        dist = rotation_distance(g_init, g_d)
+    else:
+        dist = np.zeros(0)
+    lengths, counts, best, first = hold_arrays([np.asarray(ep.successes, bool) for ep in eps])
+    return SetAnalysis(
+        name=name,
+        source=source,
+        files=[ep.path or f"{name}[{i}]" for i, ep in enumerate(eps)],
+        goal_distance=np.asarray(dist, dtype=np.float64),
+        length=lengths,
+        success_steps=counts,
+        longest_hold=best,
+        first_success_step=first,
+        errors=list(errors or []),
+    )
+
+
+def _mean(x) -> float | None:
+    x = np.asarray(x, dtype=np.float64)
+    return float(x.mean()) if x.size else None
+
+
+def set_summary(a: SetAnalysis) -> dict[str, Any]:
+    """The aggregate keys of one set (also the top level of summary.json)."""
+    reached = a.first_success_step >= 0
+    return {
+        "episodes": a.n,
+        "goal_distance_bin_edges": GOAL_DISTANCE_BIN_EDGES.tolist(),
+        "goal_distance_density": goal_distance_density(a.goal_distance).tolist(),
+        "goal_distance_counts": np.histogram(
+            np.clip(a.goal_distance, 0.0, np.pi), bins=GOAL_DISTANCE_BIN_EDGES
+        )[0].tolist(),
+        "mean_goal_distance": _mean(a.goal_distance),
+        "mean_time_at_goal_fraction": _mean(a.time_at_goal_fraction),
+        "mean_longest_hold": _mean(a.longest_hold),
+        "mean_first_success_step": _mean(a.first_success_step[reached]),  # over episodes that got there
+        "mean_length": _mean(a.length),
+        "reached_fraction": _mean(reached),
+    }
+
+
+def episode_rows(a: SetAnalysis) -> list[dict[str, Any]]:
+    frac = a.time_at_goal_fraction
+    return [
+        {
+            "file": a.files[i],
+            "goal_distance": float(a.goal_distance[i]),
+            "length": int(a.length[i]),
+            "time_at_goal_fraction": float(frac[i]),
+            "longest_hold": int(a.longest_hold[i]),
+            "first_success_step": None if a.first_success_step[i] < 0 else int(a.first_success_step[i]),
+        }
+        for i in range(a.n)
+    ]
+
+
+def combine(sets: Sequence[SetAnalysis], name: str = "all") -> SetAnalysis:
+    """All episodes of several sets as one (the top level of summary.json)."""
+    cat = lambda key, dtype: np.concatenate([getattr(s, key) for s in sets]).astype(dtype)  # noqa: E731
+    return SetAnalysis(
+        name=name,
+        source=", ".join(s.source for s in sets),
+        files=[f for s in sets for f in s.files],
+        goal_distance=cat("goal_distance", np.float64),
+        length=cat("length", np.int64),
+        success_steps=cat("success_steps", np.int64),
+        longest_hold=cat("longest_hold", np.int64),
+        first_success_step=cat("first_success_step", np.int64),
+        errors=[e for s in sets for e in s.errors],
+    )
+
+
+# ------------------------------------------------------------------------------------------- session
+
+
+def session_report(session: dict, a: SetAnalysis) -> dict[str, Any]:
+    """Kept rate from the recorder's session.json; per distance bin where attempts carry a distance.
+
+    The recorder lists every attempt in session["episodes"] (kept flag, file name). An attempt's goal
+    distance is its `goal_distance` entry if the recorder wrote one, else, for kept attempts, the distance
+    measured on its file. Per-bin rates are given only when every attempt has a distance (rates over the
+    kept attempts alone would all be 1).
+    """
+    attempts = [e for e in session.get("episodes", []) if isinstance(e, dict)]
+    attempted = int(session.get("attempted", len(attempts)))
+    kept = int(session.get("kept", sum(bool(e.get("kept")) for e in attempts)))
+    by_file = {Path(f).name: float(d) for f, d in zip(a.files, a.goal_distance, strict=True)}
+    dists, kept_flags = [], []
+    for e in attempts:
+        d = e.get("goal_distance")
+        if d is None and e.get("kept") and e.get("file"):
+            d = by_file.get(Path(e["file"]).name)
+        dists.append(d)
+        kept_flags.append(bool(e.get("kept")))
+    out: dict[str, Any] = {
+        "attempted": attempted,
+        "kept": kept,
+        "rejected": int(session.get("rejected", attempted - kept)),
+        "kept_rate": kept / attempted if attempted else None,
+        "rejection_reasons": dict(session.get("rejection_reasons", {})),
+    }
+    if attempts and all(d is not None for d in dists):
+        d = np.clip(np.asarray(dists, dtype=np.float64), 0.0, np.pi)
+        k = np.asarray(kept_flags)
+        idx = np.clip(np.searchsorted(GOAL_DISTANCE_BIN_EDGES, d, side="right") - 1, 0, N_BINS - 1)
+        att = np.bincount(idx, minlength=N_BINS)
+        kb = np.bincount(idx, weights=k, minlength=N_BINS)
+        out["attempted_per_bin"] = att.tolist()
+        out["kept_per_bin"] = kb.astype(int).tolist()
+        out["kept_rate_per_bin"] = [None if n == 0 else float(m / n) for m, n in zip(kb, att, strict=True)]
+    else:
+        out["kept_rate_per_bin"] = None
+        out["note"] = "session.json has no goal distance for the rejected attempts: kept rate overall only"
+    return out
+
+
+def _load_session(folder: Path) -> dict | None:
+    path = folder / SESSION_FILE
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        print(f"analyze: {path}: unreadable session file ({exc}); ignored", file=sys.stderr)
+        return None
+
+
+# -------------------------------------------------------------------------------------------- driver
+
+
+def load_set(target: str | os.PathLike) -> SetAnalysis:
+    """Load and analyse one folder (or file); bad files are listed in `.errors`, the rest analysed."""
+    from teleop.mcap_io import load_episodes
+
+    path = Path(target)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    loaded = load_episodes(path)
+    good, errors = [], list(loaded.errors)
+    for ep in loaded.episodes:  # one unusable episode must not sink the set
+        if ep.achieved_goals.shape[-1] == 7 and len(ep) > 0:
+            good.append(ep)
+        else:
+            errors.append((ep.path or str(path), "not a rotation-goal episode (7-d goals) with steps"))
+    name = path.name or str(path)
+    a = analyze_episodes(good, name=name, source=str(path), errors=errors)
+    if path.is_dir():
+        session = _load_session(path)
+        if session is not None:
+            a.session = session_report(session, a)
+    return a
+
+
+def analyze(targets: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *, plot: bool = True) -> dict:
+    """Analyse each target as one set, write OUT/summary.json and OUT/distribution.png -> the summary.
+
+    Raises ValueError (one line) when no target holds a single readable episode.
+    """
+    if not targets:
+        raise ValueError("no demo folder given")
+    sets = [load_set(t) for t in targets]
+    for s in sets:
+        for path, why in s.errors:
+            print(f"analyze: skipped {path}: {why}", file=sys.stderr)
+        if s.n == 0:
+            print(f"analyze: {s.source}: no readable demo files (*.mcap)", file=sys.stderr)
+    if all(s.n == 0 for s in sets):
+        names = ", ".join(s.source for s in sets)
+        raise ValueError(f"no readable demo files (*.mcap) in {names}")
+    total = combine([s for s in sets if s.n], name="all") if len(sets) > 1 else sets[0]
+    summary: dict[str, Any] = {"format": SUMMARY_FORMAT, **set_summary(total)}
+    summary["top_level"] = "all sets combined" if len(sets) > 1 else "the one set"
+    summary["sets"] = []
+    for s in sets:
+        entry = {"name": s.name, "source": s.source, **set_summary(s)}
+        if s.session is not None:
+            entry["session"] = s.session
+        entry["episode_stats"] = episode_rows(s)
+        entry["errors"] = [{"file": p, "reason": why} for p, why in s.errors]
+        summary["sets"].append(entry)
+    if len(sets) == 1 and sets[0].session is not None:
+        summary["session"] = sets[0].session
+    summary["errors"] = [{"file": p, "reason": why} for s in sets for p, why in s.errors]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_atomic(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    if plot:
+        plot_distribution(sets, out / "distribution.png")
+    return summary
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def plot_distribution(sets: Sequence[SetAnalysis], path: Path) -> Path:
+    """Goal-distance density (one step curve per set) beside the time-at-goal distribution."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    edges = GOAL_DISTANCE_BIN_EDGES
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4), dpi=100)
+    frac_edges = np.arange(11) / 10  # exact tenths, so 0.7 falls in [0.7, 0.8)
+    for s in sets:
+        if s.n == 0:
+            continue
+        dens = goal_distance_density(s.goal_distance)
+        ax1.stairs(dens, edges, label=f"{s.name} (n={s.n})", linewidth=1.8)
+        frac = s.time_at_goal_fraction
+        fd, _ = np.histogram(frac, bins=frac_edges)
+        ax2.stairs(fd / s.n, frac_edges, label=f"{s.name}: mean {frac.mean():.0%}", linewidth=1.8)
+    ax1.set_xlim(0, np.pi)
+    ax1.set_xticks(np.linspace(0, np.pi, 7), ["0", "π/6", "π/3", "π/2", "2π/3", "5π/6", "π"])
+    ax1.set_xlabel("goal distance d(g_init, g_d) [rad]")
+    ax1.set_ylabel("probability density [1/rad]")
+    ax1.set_title("initial goal distance")
+    ax2.set_xlim(0, 1)
+    ax2.set_xlabel("fraction of the episode at the goal")
+    ax2.set_ylabel("fraction of episodes")
+    ax2.set_title("time at the goal")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+# ------------------------------------------------------------------------------------------ terminal
+
+
+def _fmt(v, spec: str = ".2f") -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return format(v, spec)
+
+
+def format_report(summary: dict, per_episode: bool = False) -> str:
+    """The terminal tables: one row per set, then the density per bin, then kept rates if known."""
+    lines = []
+    cols = ("episodes", "at goal", "longest", "1st succ", "length", "reached")
+    head = f"{'set':<24} " + " ".join(f"{c:>8}" for c in cols)
+    lines += [head, "-" * len(head)]
+    rows = summary["sets"] + ([{"name": "all", **summary}] if len(summary["sets"]) > 1 else [])
+    for s in rows:
+        lines.append(
+            f"{s['name'][:24]:<24} {s['episodes']:>8d} {_fmt(s['mean_time_at_goal_fraction'], '.1%'):>8} "
+            f"{_fmt(s['mean_longest_hold'], '.1f'):>8} {_fmt(s['mean_first_success_step'], '.1f'):>8} "
+            f"{_fmt(s['mean_length'], '.1f'):>8} {_fmt(s['reached_fraction'], '.0%'):>8}"
+        )
+    edges = summary["goal_distance_bin_edges"]
+    lines.append("")
+    names = [s["name"][:10] for s in summary["sets"]]
+    lines.append(
+        f"{'goal distance [deg]':<20} " + " ".join(f"{n:>10}" for n in names) + "   (density, 1/rad)"
+    )
+    for b in range(len(edges) - 1):
+        lo, hi = math.degrees(edges[b]), math.degrees(edges[b + 1])
+        vals = " ".join(f"{s['goal_distance_density'][b]:>10.3f}" for s in summary["sets"])
+        lines.append(f"{f'{lo:5.0f} - {hi:3.0f}':<20} {vals}")
+    for s in summary["sets"]:
+        sess = s.get("session")
+        if not sess:
+            continue
+        lines.append("")
+        lines.append(
+            f"{s['name']}: session kept {sess['kept']}/{sess['attempted']} ({_fmt(sess['kept_rate'], '.0%')})"
+        )
+        if sess.get("kept_rate_per_bin"):
+            for b, r in enumerate(sess["kept_rate_per_bin"]):
+                if sess["attempted_per_bin"][b]:
+                    lo, hi = math.degrees(edges[b]), math.degrees(edges[b + 1])
+                    lines.append(
+                        f"  {lo:5.0f} - {hi:3.0f} deg: kept {sess['kept_per_bin'][b]}/"
+                        f"{sess['attempted_per_bin'][b]} ({r:.0%})"
+                    )
+        elif sess.get("note"):
+            lines.append(f"  ({sess['note']})")
+    if per_episode:
+        for s in summary["sets"]:
+            lines.append("")
+            lines.append(f"{s['name']}: {'file':<40} {'d [rad]':>8} {'at goal':>8} {'longest':>8} {'1st':>5}")
+            for r in s["episode_stats"]:
+                first = "-" if r["first_success_step"] is None else str(r["first_success_step"])
+                lines.append(
+                    f"  {Path(r['file']).name[:40]:<40} {r['goal_distance']:>8.3f} "
+                    f"{r['time_at_goal_fraction']:>8.1%} {r['longest_hold']:>8d} {first:>5}"
+                )
+    return "\n".join(lines)
+
+
+__all__ = [
+    "GOAL_DISTANCE_BIN_EDGES",
+    "N_BINS",
+    "SetAnalysis",
+    "analyze",
+    "analyze_episodes",
+    "combine",
+    "episode_rows",
+    "format_report",
+    "goal_distance_density",
+    "hold_arrays",
+    "load_set",
+    "plot_distribution",
+    "session_report",
+    "set_summary",
+]

@@ -1,0 +1,117 @@
+"""`sagail record`: record demos from a hand source into MCAP files (thin over `teleop.record.record`)."""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import sys
+
+from teleop.cli import UserError
+
+DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"  # = teleop.record.DEFAULT_ENV (not imported: --help stays light)
+DEFAULT_EPISODE_STEPS = 100  # the hand tasks' episode length
+CONTROL_PERIOD_S = 0.04
+
+FLAG_KWARGS = {
+    # flag -> the constructor parameter names a source may use for it, first match wins
+    "input": ("path", "input", "file", "filename"),
+    "generator": ("generator", "name"),
+    "url": ("url",),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--source",
+        required=True,
+        metavar="NAME",
+        help="hand source: leap-replay, leap-live, joints, synthetic",
+    )
+    src = p.add_argument_group("source input (one, as the source needs)")
+    src.add_argument("--input", metavar="FILE", help="file of a file source (leap-replay, joints)")
+    src.add_argument("--generator", metavar="NAME", help="synthetic generator")
+    src.add_argument("--url", metavar="WS_URL", help="live service (default ws://127.0.0.1:6437/v6.json)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output dir: episode_*.mcap, session.json")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="attempted episodes in total (default: all the stream holds; for endless sources 10)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="run seed: every episode's reset seed derives from it")
+    p.add_argument("--env", default=DEFAULT_ENV, metavar="ID", help=f"env id (default {DEFAULT_ENV})")
+    p.add_argument(
+        "--hold-steps",
+        type=int,
+        default=5,
+        metavar="K",
+        help="keep an episode when the goal is held for more than K consecutive steps (default 5)",
+    )
+    p.add_argument("--hand", choices=("right", "left"), default="right", help="which tracked hand drives")
+    p.add_argument("--episode-length", type=int, default=None, metavar="T", help="control steps an episode")
+    p.add_argument("--resume", action="store_true", help="continue the session in --out")
+
+
+def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> dict:
+    """Map --input/--generator/--url (and --hand where the source takes it) onto the source's
+    constructor parameters, so each source names its own arguments and the CLI stays generic. A source
+    with a `duration_s` (a generator) is asked for as long as the episodes need."""
+    from teleop.record import load_sources
+    from teleop.sources.base import _REGISTRY
+
+    names = load_sources()
+    cls = _REGISTRY.get(name)
+    if cls is None:
+        raise UserError(f"unknown source {name!r}; available: {', '.join(names)}")
+    params = inspect.signature(cls.__init__).parameters
+    kwargs: dict = {}
+    for flag, names in FLAG_KWARGS.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        key = next((n for n in names if n in params), None)
+        if key is None:
+            raise UserError(f"source {name!r} takes no --{flag}")
+        kwargs[key] = value
+    for flag, names in FLAG_KWARGS.items():
+        key = next((n for n in names if n in params), None)
+        param = params.get(key) if key else None
+        if param is not None and param.default is inspect.Parameter.empty and key not in kwargs:
+            raise UserError(f"source {name!r} needs --{flag}")
+    for key, value in (("hand", args.hand), ("side", args.hand)):
+        if key in params:
+            kwargs[key] = value
+    if "duration_s" in params and episodes is not None:
+        kwargs["duration_s"] = episodes * (args.episode_length or DEFAULT_EPISODE_STEPS) * CONTROL_PERIOD_S
+    return kwargs
+
+
+def run(args: argparse.Namespace) -> int:
+    from teleop.record import RecordConfig, record
+
+    episodes = args.episodes
+    if episodes is None and args.input is None:
+        episodes = 10  # generators and live sources are not a finite file
+    kwargs = source_kwargs(args.source, args, episodes)
+    cfg = RecordConfig(
+        source=args.source,
+        out_dir=args.out,
+        source_kwargs=kwargs,
+        env_id=args.env,
+        episodes=episodes,
+        seed=args.seed,
+        hold_steps=args.hold_steps,
+        hand=args.hand,
+        resume=args.resume,
+        episode_length=args.episode_length,
+    )
+    result = record(cfg)
+    rate = result.steps_per_second
+    reasons = ", ".join(f"{k}: {v}" for k, v in sorted(result.rejection_reasons.items())) or "none"
+    print(
+        f"record: {result.attempted} attempted, {result.kept} kept, {result.rejected} rejected ({reasons}); "
+        f"{rate:.0f} steps/s ({rate / 25:.1f}x real time) -> {result.out_dir}",
+        file=sys.stderr,
+    )
+    return 0

@@ -1,0 +1,174 @@
+"""`leap-live`: frames from the Leap service's WebSocket (protocol 6), in real time.
+
+A background thread receives every message, appends its raw text to the save file (one JSON a line, the
+`{"version": 6}` header first: exactly what `leap-replay` reads back, so a session can be recorded again
+later) and queues the parsed frame; `read()` hands frames out in order. The save file is written as
+`NAME.partial` and renamed on `close()`, so a crash never leaves a half-written file under the final name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import threading
+from pathlib import Path
+
+from teleop import leap  # a module import: teleop.leap imports this package (SourceError)
+from teleop.frames import HandFrame
+from teleop.sources.base import Source, SourceError, register
+from teleop.sources.hands import HandHold, check_side
+
+DEFAULT_URL = "ws://127.0.0.1:6437/v6.json"
+_END = object()
+
+
+@register
+class LeapLive(Source):
+    """kwargs: url (default ws://127.0.0.1:6437/v6.json), hand ("right" | "left"), save (path of the raw
+    stream file, or None), connect_timeout_s, frame_timeout_s (the stream ends when the service is silent
+    that long), max_frames / duration_s (end after that many frames / that much device time).
+
+    stats: frames, missing_hand, nan_frames, fps (device timestamps), messages, bad_messages, saved,
+    end_reason ("closed", "timeout", "max_frames", "duration").
+    """
+
+    name = "leap-live"
+    realtime = True
+
+    def __init__(
+        self,
+        url: str = DEFAULT_URL,
+        hand: str = "right",
+        save=None,
+        connect_timeout_s: float = 5.0,
+        frame_timeout_s: float = 2.0,
+        max_frames: int | None = None,
+        duration_s: float | None = None,
+    ):
+        super().__init__()
+        self.url = url
+        self.hand = check_side(hand)
+        self.save = Path(save) if save is not None else None
+        self.connect_timeout_s, self.frame_timeout_s = connect_timeout_s, frame_timeout_s
+        self.max_frames, self.duration_s = max_frames, duration_s
+        self._hold = HandHold(hand)
+        self._queue: queue.Queue = queue.Queue()
+        self._ws = None
+        self._thread: threading.Thread | None = None
+        self._file = None
+        self._partial: Path | None = None
+        self._t_first: int | None = None
+        self._t_last: int | None = None
+        self._done = False
+        self.stats.update(missing_hand=0, nan_frames=0, fps=0.0, messages=0, bad_messages=0, saved=None)
+
+    # -------------------------------------------------------------------------------------- lifecycle
+    def open(self) -> None:
+        if self._ws is not None:
+            return
+        from websockets.sync.client import connect
+
+        try:  # entered as a context manager: websockets >= 17.1 deprecates the bare connection
+            self._ws = connect(self.url, open_timeout=self.connect_timeout_s, max_size=None).__enter__()
+        except Exception as exc:  # refused, DNS, handshake: all one-line user errors
+            raise SourceError(f"cannot connect to the Leap service at {self.url}: {exc}") from None
+        try:
+            header = self._ws.recv(timeout=self.connect_timeout_s)
+            msg = json.loads(header)
+        except TimeoutError:
+            self._ws.close()
+            raise SourceError(f"{self.url}: no protocol header within {self.connect_timeout_s} s") from None
+        except Exception as exc:
+            self._ws.close()
+            raise SourceError(f"{self.url}: bad protocol header ({exc})") from None
+        if not isinstance(msg, dict) or msg.get("version") != leap.PROTOCOL_VERSION:
+            self._ws.close()
+            got = msg.get("version") if isinstance(msg, dict) else msg
+            raise SourceError(f"{self.url}: Leap protocol version {got!r}, need {leap.PROTOCOL_VERSION}")
+        for req in ({"background": True}, {"focused": True}, {"enableGestures": False}):
+            self._ws.send(json.dumps(req))
+        if self.save is not None:
+            self.save.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = self.save.with_name(self.save.name + ".partial")
+            self._file = open(self._partial, "w", encoding="utf-8")
+            self._file.write(header.strip() + "\n")
+        self._thread = threading.Thread(target=self._receive, name="leap-live", daemon=True)
+        self._thread.start()
+        super().open()
+
+    def _receive(self) -> None:
+        from websockets.exceptions import ConnectionClosed
+
+        try:
+            for text in self._ws:
+                if isinstance(text, bytes):
+                    text = text.decode("utf-8", "replace")
+                self.stats["messages"] += 1
+                if self._file is not None:
+                    self._file.write(text.strip() + "\n")
+                try:
+                    d = leap.parse_stream_message(text)
+                except ValueError:  # includes JSONDecodeError: a live stream skips a bad message
+                    self.stats["bad_messages"] += 1
+                    continue
+                if d is not None:
+                    self._queue.put(leap.frame_from_dict(d, keep_raw=False))
+        except ConnectionClosed:
+            pass
+        except OSError:
+            pass
+        finally:
+            self._queue.put(_END)
+
+    def read(self, observation=None) -> HandFrame | None:
+        if self._ws is None:
+            self.open()
+        if self._done:
+            return None
+        if self.max_frames is not None and self.stats["frames"] >= self.max_frames:
+            return self._end("max_frames")
+        try:
+            item = self._queue.get(timeout=self.frame_timeout_s)
+        except queue.Empty:
+            return self._end("timeout")
+        if item is _END:
+            return self._end("closed")
+        frame, dropped = item
+        t = frame.timestamp_us
+        if self._t_first is None:
+            self._t_first = t
+        if self.duration_s is not None and t - self._t_first > self.duration_s * 1e6:
+            return self._end("duration")
+        self._t_last = t
+        self.stats["frames"] += 1
+        self.stats["nan_frames"] += dropped > 0
+        out = self._hold(frame)
+        self.stats["missing_hand"] = self._hold.missing
+        n = self.stats["frames"]
+        if n > 1 and t > self._t_first:
+            self.stats["fps"] = round((n - 1) * 1e6 / (t - self._t_first), 2)
+        return out
+
+    def _end(self, reason: str) -> None:
+        self._done = True
+        self.stats.setdefault("end_reason", reason)
+        return None
+
+    def close(self) -> None:
+        if self._ws is not None:
+            try:
+                self._ws.close()
+            except Exception:
+                pass
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        if self._file is not None:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self._partial, self.save)
+            self.stats["saved"] = str(self.save)
+            self._file = None
+        self._ws = None
+        super().close()

@@ -1,0 +1,216 @@
+"""`teleoperator`: a goal-directed synthetic stand-in for a human at the Leap Motion controller.
+
+Closed loop on the env observation, it plays an operator who looks at the block and the target and
+moves their hand: small turns about the vertical axis with the wrist (the block rides on the palm),
+larger ones by finger pushes it tries out first on a copy of the simulator (PyBullet state restore), as
+a person rehearses a move in their head. Human imperfections are settings (`TeleopProfile`):
+- reaction lag (100-200 ms): decisions use the observation of `lag` ticks ago;
+- tremor: band-limited noise on every joint (and on the palm position in hand mode);
+- overshoot: wrist corrections overshoot their aim by a random fraction, then get corrected;
+- limited speed: joints move at most `speed` rad/s;
+- a skill limit: a few rehearsed finger moves per episode, then the operator gives up; so easy goals
+  (within the wrist's reach) are reached and held, hard ones are slow or fail — as in the paper's
+  human data, where kept demos cluster on short goal distances.
+
+It emits Leap hand frames (`mode="hand"`: the retargeter is on the path) or joint targets
+(`mode="joints"`). Randomness comes from the source's seeded generator only.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from shadowhand_env import joints as J
+from shadowhand_env.goals import rotation_distance
+from shadowhand_env.rotations import yaw
+from teleop.frames import HandFrame, JointFrame
+from teleop.sources.base import SourceError
+from teleop.sources.synthetic import Generator, pose_hand, register_generator
+
+_W = J.JOINT_INDEX["WRJ1"]  # wrist joint about the palm normal: turning it carries the block round
+_WRIST_LOW, _WRIST_HIGH = J.JOINT_LIMITS["WRJ1"]
+_WRIST_YAW_GAIN = -1.0  # block yaw change per radian of WRJ1 (measured: -0.45 rad -> +0.445 rad)
+_FINGERS = ("FF", "MF", "RF", "LF")
+
+
+@dataclass(frozen=True)
+class TeleopProfile:
+    """How good and how steady the operator is. Defaults: an attentive but ordinary human."""
+
+    lag_s: tuple[float, float] = (0.1, 0.2)  # reaction lag, drawn per operator
+    tremor_rad: float = 0.02  # joint tremor, std (rad)
+    tremor_mm: float = 2.0  # palm tremor in hand mode, std (mm)
+    tremor_corr: float = 0.8  # tremor's tick-to-tick correlation
+    overshoot: tuple[float, float] = (0.0, 0.5)  # wrist corrections overshoot by this fraction
+    speed: float = 1.5  # rad/s, fastest joint motion
+    hold_band: float = 0.06  # rad: close enough, stop correcting
+    attempts: int = 2  # rehearsed finger moves an episode (the skill limit)
+    candidates: int = 6  # moves rehearsed per attempt
+    min_gain: float = 0.05  # rad a rehearsed move must gain to be tried for real
+    mode: str = "hand"  # "hand" (Leap frames) or "joints"
+
+    @classmethod
+    def from_options(cls, options: dict) -> TeleopProfile:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise SourceError(f"teleoperator: unknown option(s) {unknown}; known: {sorted(known)}")
+        vals = dict(options)
+        for key in ("lag_s", "overshoot"):
+            if key in vals:
+                vals[key] = tuple(float(v) for v in np.broadcast_to(vals[key], (2,)))
+        prof = cls(**vals)
+        if prof.mode not in ("hand", "joints"):
+            raise SourceError(f"teleoperator: mode must be 'hand' or 'joints', not {prof.mode!r}")
+        return prof
+
+
+def _with(q: np.ndarray, **targets: float) -> np.ndarray:
+    out = q.copy()
+    for name, v in targets.items():
+        out[J.JOINT_INDEX[name]] = v
+    for follower, leader in J.COUPLED.items():
+        out[J.JOINT_INDEX[follower]] = out[J.JOINT_INDEX[leader]]
+    return J.clip_joints(out)
+
+
+def _ramp(a: np.ndarray, b: np.ndarray, max_step: float, hold: int = 0) -> list[np.ndarray]:
+    n = max(1, int(np.ceil(np.abs(b - a).max() / max_step)))
+    return [a + (b - a) * (i / n) for i in range(1, n + 1)] + [b] * hold
+
+
+def _wrap(a: float) -> float:
+    return float(np.angle(np.exp(1j * a)))
+
+
+@register_generator
+class Teleoperator(Generator):
+    """Options (passed as `make_source("synthetic", generator="teleoperator", options={...})`): any
+    `TeleopProfile` field, plus `env_id` for the planning copy (default the Z task)."""
+
+    name = "teleoperator"
+    produces = "hand"
+    closed_loop = True
+    fps = 25.0
+
+    def __init__(self, rng, side="right", env_id: str = "ShadowHandBlockRotateZ-v0", **options):
+        super().__init__(rng, side)
+        self.profile = p = TeleopProfile.from_options(options)
+        self.produces = p.mode
+        self.env_id = env_id
+        self.lag = int(round(rng.uniform(*p.lag_s) * self.fps))
+        self.max_step = p.speed / self.fps
+        self._sim = None  # the planning copy, made on first use
+        self._goal = None
+        self.stats = {"episodes": 0, "rehearsals": 0, "moves_tried": 0, "gave_up": 0}
+
+    # -- the operator's mind ---------------------------------------------------------------------------
+    def _new_episode(self, obs: dict) -> None:
+        from shadowhand_env.block_env import rest_joint_positions
+
+        self._goal = np.array(obs["desired_goal"], dtype=np.float64)
+        self.q = rest_joint_positions()
+        self.history: deque = deque(maxlen=self.lag + 1)
+        self.queue: list[np.ndarray] = []
+        self.attempts_left = self.profile.attempts
+        self.tremor = np.zeros(J.N_JOINTS)
+        self.palm_tremor = np.zeros(3)
+        self.stats["episodes"] += 1
+
+    def _decide(self, obs: dict) -> list[np.ndarray]:
+        ag, g = np.asarray(obs["achieved_goal"]), np.asarray(obs["desired_goal"])
+        d = float(rotation_distance(ag, g))
+        p = self.profile
+        if d < p.hold_band:
+            return [self.q] * 2
+        yaw_err = _wrap(float(yaw(g[3:7]) - yaw(ag[3:7])))
+        if abs(d - abs(yaw_err)) < 0.1:  # the remaining error is a turn about the vertical
+            aim = self.q[_W] + yaw_err / _WRIST_YAW_GAIN * (1.0 + self.rng.uniform(*p.overshoot))
+            if _WRIST_LOW - 0.05 <= aim <= _WRIST_HIGH + 0.05:
+                return _ramp(self.q, _with(self.q, WRJ1=aim), self.max_step, hold=2)
+        if self.attempts_left <= 0:
+            return [self.q] * 5  # given up: just hold on
+        self.attempts_left -= 1
+        move = self._rehearse(obs, d)
+        if move is None:
+            self.stats["gave_up"] += 1
+            return [self.q] * 5
+        self.stats["moves_tried"] += 1
+        return move
+
+    def _moves(self) -> list[list[np.ndarray]]:
+        """Candidate moves from the current command: finger pushes (curl, press, release), with and
+        without first swinging the wrist to either end."""
+        q, s = self.q, self.max_step
+        out = []
+        for wrist in (None, _WRIST_LOW, _WRIST_HIGH):
+            base = q if wrist is None else _with(q, WRJ1=wrist)
+            lead = [] if wrist is None else _ramp(q, base, s)
+            for f in _FINGERS:
+                curl = _with(base, **{f + "J2": 1.57, f + "J1": 1.3})
+                out.append(lead + _ramp(base, curl, 2 * s, hold=3) + _ramp(curl, base, 2 * s))
+        order = self.rng.permutation(len(out))[: self.profile.candidates]
+        return [out[i] for i in order]
+
+    def _rehearse(self, obs: dict, d_now: float) -> list[np.ndarray] | None:
+        """Try candidate moves on the planning copy from the perceived state; the best one, if it gains."""
+        sim = self._planner()
+        self.stats["rehearsals"] += 1
+        sim.goal = np.array(obs["desired_goal"], dtype=np.float64)
+        ph = sim.physics
+        ph.set_state(obs["observation"], self.q)
+        start = ph.save()
+        best, best_d = None, d_now - self.profile.min_gain
+        try:
+            for move in self._moves():
+                ph.restore(start)
+                for q in move:
+                    ph.command(q)
+                    ph.step()
+                o = sim._observation()
+                d = float(rotation_distance(o["achieved_goal"], o["desired_goal"]))
+                if sim._block_on_palm(o["achieved_goal"][:3]) and d < best_d:
+                    best, best_d = move, d
+        finally:
+            ph.remove_state(start)
+        return best
+
+    def _planner(self):
+        if self._sim is None:
+            import gymnasium as gym
+
+            import shadowhand_env  # noqa: F401
+
+            self._sim = gym.make(self.env_id).unwrapped
+            self._sim.reset(seed=0)
+        return self._sim
+
+    # -- the generator interface -----------------------------------------------------------------------
+    def frame(self, k, t_us, observation=None):
+        if not isinstance(observation, dict) or "desired_goal" not in observation:
+            raise SourceError("teleoperator is closed loop: it needs the env observation with every read")
+        if self._goal is None or not np.array_equal(self._goal, observation["desired_goal"]):
+            self._new_episode(observation)
+        self.history.append(observation)
+        if not self.queue:
+            self.queue = self._decide(self.history[0])  # the oldest kept: `lag` ticks ago
+        self.q = self.queue.pop(0)
+        p = self.profile
+        c = p.tremor_corr
+        self.tremor = c * self.tremor + np.sqrt(1 - c * c) * self.rng.normal(0.0, p.tremor_rad, J.N_JOINTS)
+        q = J.clip_joints(self.q + self.tremor)
+        if p.mode == "joints":
+            return JointFrame(int(t_us), q)
+        from teleop.retarget import robot_to_human
+
+        self.palm_tremor = c * self.palm_tremor + np.sqrt(1 - c * c) * self.rng.normal(0.0, p.tremor_mm, 3)
+        hand = pose_hand(robot_to_human(q), self.side, np.array([0.0, 200.0, 0.0]) + self.palm_tremor, arm=True)
+        return HandFrame(timestamp_us=int(t_us), hands=(hand,), frame_id=k)
+
+    def close(self) -> None:
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None

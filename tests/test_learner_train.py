@@ -1,0 +1,327 @@
+"""Trainer: run-folder contract, seeded determinism, exact resume, bad input, CLI smoke runs."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from learner.config import AUTHORS_OPTIONS, PRESETS, make_config, parse_override
+from learner.demos import generate_demos, validate_demos
+from learner.toy_env import scripted_expert
+from learner.trainer import TIME_COLUMNS, CheckpointError, Trainer, train
+from teleop.cli import main
+
+torch.set_num_threads(1)
+ENV = "PointReach-v0"
+HAS_MCAP_IO = importlib.util.find_spec("teleop.mcap_io") is not None
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return generate_demos(ENV, scripted_expert(ENV), 4, seed=3)
+
+
+def _cfg(tmp_path, name, **kw):
+    return make_config("smoke", env_id=ENV, out=str(tmp_path / name), **kw)
+
+
+def _rows(run_dir):
+    with open(run_dir / "metrics.csv", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in csv.DictReader(f)]
+
+
+def test_run_folder_contract(tmp_path, demos):
+    res = train(_cfg(tmp_path, "run", algo="goal-sagail"), demos=demos)
+    run = tmp_path / "run"
+    files = {p.name for p in run.iterdir()}
+    assert files == {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png"}
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["algo"] == "goal-sagail" and cfg["anneal_epochs"] == 2 and cfg["extra"]["n_demos"] == 4
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert len(rows) == 2 == len(res.metrics)
+    for col in (
+        "epoch",
+        "env_steps",
+        "success_rate",
+        "wall_time_s",
+        "gail_weight",
+        "expert_batch_fraction",
+        "expert_buffer_episodes",
+        "route_new_goal",
+        "route_failed",
+        "disc_loss",
+    ):
+        assert col in rows[0]
+    assert [int(r["env_steps"]) for r in rows] == [80, 160]  # 2 cycles x 2 episodes x 20 steps an epoch
+    assert [float(r["gail_weight"]) for r in rows] == [0.5, 0.25]  # linear anneal over 2 epochs
+    routed = sum(int(rows[0][f"route_{n}"]) for n in ("new_goal", "better", "not_better", "failed"))
+    assert routed == 4  # every collected episode's routing is counted
+    assert int(rows[0]["expert_buffer_episodes"]) >= 4
+
+
+def test_same_seed_gives_identical_metrics(tmp_path, demos):
+    for name in ("a", "b"):
+        train(_cfg(tmp_path, name, algo="goal-sagail", seed=7), demos=demos)
+    train(_cfg(tmp_path, "c", algo="goal-sagail", seed=8), demos=demos)
+    assert _rows(tmp_path / "a") == _rows(tmp_path / "b")
+    assert _rows(tmp_path / "a") != _rows(tmp_path / "c")
+
+
+@pytest.mark.parametrize("algo", ["goal-sagail", "ddpgfd-her"])
+def test_resume_matches_uninterrupted(tmp_path, demos, algo):
+    train(_cfg(tmp_path, "full", algo=algo, epochs=3), demos=demos)
+    train(_cfg(tmp_path, "cut", algo=algo, epochs=3), demos=demos, stop_after_epoch=2)
+    assert len(_rows(tmp_path / "cut")) == 2
+    train(_cfg(tmp_path, "cut", algo=algo, epochs=3), resume=True)  # demos come from the checkpoint
+    assert _rows(tmp_path / "cut") == _rows(tmp_path / "full")
+
+
+def test_corrupt_or_missing_checkpoint_is_reported(tmp_path, demos):
+    cfg = _cfg(tmp_path, "run", algo="ddpg-her")
+    with pytest.raises(CheckpointError, match="no checkpoint.pt"):
+        train(cfg, resume=True)
+    train(cfg)
+    with pytest.raises(ValueError, match="already holds a run"):
+        train(cfg)
+    with pytest.raises(ValueError, match="algo='ddpg-her'"):
+        train(dataclasses.replace(cfg, algo="goal-gail"), resume=True)
+    (tmp_path / "run" / "checkpoint.pt").write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="unreadable"):
+        train(cfg, resume=True)
+    data = (tmp_path / "run" / "metrics.csv").read_bytes()
+    train(dataclasses.replace(cfg, out=str(tmp_path / "run2")))
+    ckpt = tmp_path / "run2" / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[: len(ckpt.read_bytes()) // 2])  # truncated, as by a crash
+    with pytest.raises(CheckpointError, match="unreadable"):
+        train(dataclasses.replace(cfg, out=str(tmp_path / "run2")), resume=True)
+    assert (tmp_path / "run" / "metrics.csv").read_bytes() == data  # nothing restarted or overwritten
+
+
+def test_bad_demo_sets_are_refused_with_the_reason(tmp_path, demos):
+    other = [dataclasses.replace(d, metadata={**d.metadata, "env_id": "ToyRotate-v0"}) for d in demos]
+    with pytest.raises(ValueError, match="recorded on env 'ToyRotate-v0', not 'PointReach-v0'"):
+        train(_cfg(tmp_path, "a", algo="goal-gail"), demos=other)
+    wide = [dataclasses.replace(d, observations=np.zeros((len(d) + 1, 5))) for d in demos]
+    msg = r"observations has shape \(21, 5\), the env PointReach-v0 needs \(21, 3\)"
+    with pytest.raises(ValueError, match=msg):
+        train(_cfg(tmp_path, "b", algo="goal-sagail"), demos=wide)
+    acts = [dataclasses.replace(d, actions=np.zeros((len(d), 4))) for d in demos]
+    with pytest.raises(ValueError, match="actions has shape"):
+        validate_demos(acts, ENV, 3, 3, 3)
+    with pytest.raises(ValueError, match="holds no episodes"):
+        train(_cfg(tmp_path, "c", algo="ddpgfd-her"), demos=[])
+    with pytest.raises(ValueError, match="pass --demos"):
+        train(_cfg(tmp_path, "d", algo="goal-sagail"))
+    assert not (tmp_path / "a").exists()  # nothing written for a refused run
+
+
+def test_expert_buffer_cap_and_ddpgfd_preload(tmp_path, demos):
+    t = Trainer(_cfg(tmp_path, "a", algo="goal-sagail"), demos=demos)
+    assert t.R_E.capacity == 20 * 4 and len(t.R_E) == 4 and len(t.R_B) == 0
+    t = Trainer(_cfg(tmp_path, "b", algo="goal-sagail", expert_cap=6), demos=demos)
+    assert t.R_E.capacity == 6
+    t = Trainer(_cfg(tmp_path, "c", algo="goal-gail"), demos=demos)
+    assert t.R_E.capacity == 4  # Goal-GAIL: R_E is the demos, fixed
+    t = Trainer(_cfg(tmp_path, "d", algo="ddpgfd-her", ddpgfd_mode="preload"), demos=demos)
+    assert t.R_E is None and len(t.R_B) == 4 and not t.agent.p.bc_loss
+    t = Trainer(_cfg(tmp_path, "e", algo="ddpgfd-her"), demos=demos)
+    assert t.agent.p.bc_loss and len(t.R_E) == 4
+    assert t.agent.p.q_lo == pytest.approx(-50.0) and t.agent.p.q_hi == 0.0
+    t = Trainer(_cfg(tmp_path, "f", algo="goal-gail"), demos=demos)
+    assert t.agent.p.q_hi == pytest.approx(25.0)  # GAIL rewards reach delta_max: auto clip widens
+
+
+def test_success_schedule_and_rotation_env(tmp_path):
+    rot = "ToyRotate-v0"
+    rdemos = generate_demos(rot, scripted_expert(rot), 3, seed=0)
+    assert len(rdemos) == 3 and all(d.successes[-1] for d in rdemos)
+    cfg = make_config("smoke", env_id=rot, out=str(tmp_path / "r"), algo="goal-sagail", **AUTHORS_OPTIONS)
+    cfg.hidden, cfg.layers = 16, 2
+    rows = train(cfg, demos=rdemos).metrics
+    assert rows[0]["gail_weight"] == 0.5  # success schedule, no evaluation yet: 0.5 (1 - 0)
+    assert rows[1]["gail_weight"] == pytest.approx(0.5 * (1 - rows[0]["success_rate"]))
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["trivial_return"] == -2.0
+
+
+def test_config_presets_and_overrides():
+    assert set(PRESETS) == {"paper", "cpu", "smoke"}
+    paper = make_config("paper")
+    assert (paper.n_cycles, paper.episodes_per_cycle, paper.n_batches, paper.batch_size) == (50, 40, 40, 5120)
+    assert (paper.disc_batches, paper.disc_batch_size, paper.n_test_episodes, paper.layers) == (
+        40,
+        512,
+        100,
+        4,
+    )
+    assert parse_override("gail_mix=add") == ("gail_mix", "add")
+    assert parse_override("c-comb=0.3") == ("c_comb", 0.3)
+    assert parse_override("require_final_success=true") == ("require_final_success", True)
+    with pytest.raises(ValueError, match="unknown config field"):
+        parse_override("nope=1")
+    with pytest.raises(ValueError, match="not one of"):
+        make_config("smoke", gail_mix="mul")
+
+
+# -- CLI ------------------------------------------------------------------------------------------------
+def test_cli_train_evaluate_compare(tmp_path, capsys):
+    runs = []
+    for seed in (0, 1):
+        out = tmp_path / f"ddpg-{seed}"
+        rc = main(
+            [
+                "train",
+                "--algo",
+                "ddpg-her",
+                "--env",
+                ENV,
+                "--out",
+                str(out),
+                "--preset",
+                "smoke",
+                "--seed",
+                str(seed),
+                "--epochs",
+                "1",
+                "--quiet",
+            ]
+        )
+        assert rc == 0 and (out / "checkpoint.pt").exists()
+        runs.append(str(out))
+    rc = main(
+        [
+            "train",
+            "--algo",
+            "ddpg-her",
+            "--env",
+            ENV,
+            "--out",
+            runs[0],
+            "--preset",
+            "smoke",
+            "--epochs",
+            "2",
+            "--resume",
+            "--quiet",
+        ]
+    )
+    assert rc == 0 and len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 2
+    rc = main(["train", "--algo", "ddpg-her", "--env", ENV, "--out", runs[0], "--resume", "--quiet"])
+    assert rc == 0 and len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 2  # finished
+    capsys.readouterr()
+    assert main(["evaluate", runs[0], "--episodes", "3"]) == 0
+    assert "success_rate" in capsys.readouterr().out
+    assert main(["compare", *runs, "--out", str(tmp_path / "cmp")]) == 0
+    out = capsys.readouterr().out
+    assert "ddpg-her" in out and "2" in out and (tmp_path / "cmp" / "compare.png").exists()
+    assert (tmp_path / "cmp" / "summary.csv").exists()
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["train", "--algo", "goal-sagail", "--env", ENV, "--out", str(out), "--preset", "smoke"])
+    assert rc == 2 and "pass --demos" in capsys.readouterr().err
+    rc = main(["train", "--algo", "ddpg-her", "--env", "Nope-v0", "--out", str(out), "--preset", "smoke"])
+    assert rc == 2 and "unknown env id 'Nope-v0'" in capsys.readouterr().err
+    out.mkdir()
+    (out / "checkpoint.pt").write_bytes(b"\x00garbage")
+    rc = main(
+        ["train", "--algo", "ddpg-her", "--env", ENV, "--out", str(out), "--preset", "smoke", "--resume"]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "unreadable" in err and len(err.strip().splitlines()) == 1
+    assert main(["evaluate", str(tmp_path / "none")]) == 2
+
+
+@pytest.mark.skipif(HAS_MCAP_IO, reason="teleop.mcap_io exists: the record test below runs instead")
+def test_cli_record_without_writer_says_so(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert (
+        main(
+            [
+                "train",
+                "--algo",
+                "ddpg-her",
+                "--env",
+                ENV,
+                "--out",
+                str(out),
+                "--preset",
+                "smoke",
+                "--epochs",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert main(["evaluate", str(out), "--episodes", "2", "--record", str(tmp_path / "rec")]) == 2
+    assert "write_episode" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not HAS_MCAP_IO, reason="teleop.mcap_io (the MCAP reader/writer) is not there yet")
+def test_record_then_train_from_mcap_demos(tmp_path):
+    from teleop.mcap_io import write_episode
+
+    demo_dir = tmp_path / "demos"
+    demo_dir.mkdir()
+    for k, ep in enumerate(generate_demos(ENV, scripted_expert(ENV), 3, seed=1)):
+        write_episode(demo_dir / f"episode_{k:06d}.mcap", ep)
+    out = tmp_path / "run"
+    assert (
+        main(
+            [
+                "train",
+                "--algo",
+                "goal-sagail",
+                "--env",
+                ENV,
+                "--demos",
+                str(demo_dir),
+                "--out",
+                str(out),
+                "--preset",
+                "smoke",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert main(["evaluate", str(out), "--episodes", "2", "--record", str(tmp_path / "rec")]) == 0
+    assert len(list((tmp_path / "rec").glob("*.mcap"))) == 2
+
+
+def test_generate_demos_keeps_only_successful_episodes():
+    kept = generate_demos(ENV, scripted_expert(ENV), 3, seed=0, min_hold_steps=5)
+    assert len(kept) == 3
+    for ep in kept:
+        assert ep.successes[-1] and ep.metadata["max_hold_steps"] > 5 and ep.metadata["env_id"] == ENV
+        assert ep.observations.shape == (21, 3) and ep.desired_goals.shape == (20, 3)
+    still = generate_demos(ENV, lambda o, ag, g: np.zeros((len(o), 3)), 3, seed=0, max_attempts=6)
+    assert len(still) <= 1  # a policy that never moves succeeds only where the goal starts within reach
+
+
+@pytest.mark.skipif(importlib.util.find_spec("gymnasium_robotics") is None, reason="gymrobotics extra absent")
+@pytest.mark.parametrize("env_id", ["FetchReach-v4", "HandManipulateBlockRotateZ-v1"])
+def test_gymnasium_robotics_envs_train_by_id(tmp_path, env_id):
+    import warnings
+
+    from learner.envs import env_info, make_env
+    from learner.rollout import rollout_episodes
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = make_env(env_id)
+    info = env_info(env, env_id)
+    assert info.family.kind == ("position" if env_id.startswith("Fetch") else "rotation")
+    rng = np.random.default_rng(0)
+    batch = rollout_episodes([env], info.horizon, lambda o, ag, g: rng.uniform(-1, 1, (1, info.act_dim)), [1])
+    env.close()
+    cfg = make_config("smoke", algo="goal-sagail", env_id=env_id, out=str(tmp_path / "r"), epochs=1)
+    rows = train(cfg, demos=[batch.to_episode(0, env_id, 1)]).metrics
+    assert rows[-1]["env_steps"] == 4 * info.horizon
