@@ -69,9 +69,7 @@ def main(argv=None) -> int:
     steps_per_s = args.collect_episodes * info.horizon / t_collect
 
     # a buffer of real episodes (a few collected, tiled to 200)
-    real = rollout_episodes(
-        envs, info.horizon, explore, rng.integers(0, 2**31, len(envs)), info.family.success
-    )
+    real = rollout_episodes(envs, info.horizon, explore, rng.integers(0, 2**31, len(envs)), info.family.success)
     buf = EpisodeBuffer(200, info.horizon, *dims)
     reps = int(np.ceil(200 / real.n))
     tile = lambda x: np.concatenate([x] * reps)[:200]  # noqa: E731
@@ -89,9 +87,7 @@ def main(argv=None) -> int:
     results = {}
     for b in (256, 5120):
         batch = sample_her(buf, b, rng, info.family.reward)
-        t_upd = _median_time(
-            lambda batch=batch: agent.update(batch, batch.r), 3 if b > 1000 else 20, args.repeats
-        )
+        t_upd = _median_time(lambda batch=batch: agent.update(batch, batch.r), 3 if b > 1000 else 20, args.repeats)
         t_smp = _median_time(lambda b=b: sample_and_normalise(b), 5 if b > 1000 else 20, args.repeats)
         results[b] = (t_upd, t_smp)
 
@@ -100,9 +96,7 @@ def main(argv=None) -> int:
     t_disc = _median_time(lambda: disc.update(e, a, agent.o_norm, agent.g_norm), 20, args.repeats)
 
     sizes = f"obs {info.obs_dim}, goal {info.goal_dim}, act {info.act_dim}, T {info.horizon}"
-    print(
-        f"env {args.env} ({sizes}); nets {args.layers} x {args.hidden}; threads {args.threads}; {args.device}"
-    )
+    print(f"env {args.env} ({sizes}); nets {args.layers} x {args.hidden}; threads {args.threads}; {args.device}")
     for b, (t_upd, _) in results.items():
         print(f"policy update  batch {b:>5}: {1 / t_upd:8.1f} updates/s  ({t_upd * 1e3:7.2f} ms)")
     print(f"discriminator  batch   512: {1 / t_disc:8.1f} updates/s  ({t_disc * 1e3:7.2f} ms)")

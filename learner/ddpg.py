@@ -63,9 +63,7 @@ class DDPG:
         self.o_norm = Normalizer(obs_dim, params.norm_eps, params.norm_clip, params.clip_obs)
         self.g_norm = Normalizer(goal_dim, params.norm_eps, params.norm_clip, params.clip_obs)
         self.actor = Actor(obs_dim, goal_dim, act_dim, max_u, params.hidden, params.layers).to(self.device)
-        self.critic = QNetwork(obs_dim, goal_dim, act_dim, max_u, params.hidden, params.layers).to(
-            self.device
-        )
+        self.critic = QNetwork(obs_dim, goal_dim, act_dim, max_u, params.hidden, params.layers).to(self.device)
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_target = copy.deepcopy(self.critic)
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):

@@ -52,9 +52,7 @@ def load_demo_dir(path: str | Path) -> list[Episode]:
     try:
         from teleop.mcap_io import load_episodes  # lazy: the reader pulls in mcap
     except ImportError as exc:
-        raise ValueError(
-            f"cannot read MCAP demos: teleop.mcap_io.load_episodes is unavailable ({exc})"
-        ) from exc
+        raise ValueError(f"cannot read MCAP demos: teleop.mcap_io.load_episodes is unavailable ({exc})") from exc
     result = load_episodes(path)
     episodes = list(getattr(result, "episodes", result))
     for err in getattr(result, "errors", []) or []:

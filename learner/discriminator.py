@@ -46,9 +46,9 @@ class Discriminator:
         xe, xa = self._inputs(expert, o_norm, g_norm), self._inputs(agent, o_norm, g_norm)
         le, la = self.net(*xe), self.net(*xa)
         # BCE form of the paper's L: -E_expert[log D] - E_agent[log(1 - D)], D = P(expert)
-        loss = F.binary_cross_entropy_with_logits(
-            le, torch.ones_like(le)
-        ) + F.binary_cross_entropy_with_logits(la, torch.zeros_like(la))
+        loss = F.binary_cross_entropy_with_logits(le, torch.ones_like(le)) + F.binary_cross_entropy_with_logits(
+            la, torch.zeros_like(la)
+        )
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()

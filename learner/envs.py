@@ -120,11 +120,7 @@ def env_info(env: gym.Env, env_id: str) -> EnvInfo:
     ):
         raise ValueError(f"env {env_id!r} is not a goal env (Dict observation/achieved_goal/desired_goal)")
     horizon = env.spec.max_episode_steps if env.spec is not None else None
-    horizon = (
-        horizon
-        or getattr(env.unwrapped, "horizon", None)
-        or getattr(env.unwrapped, "max_episode_steps", None)
-    )
+    horizon = horizon or getattr(env.unwrapped, "horizon", None) or getattr(env.unwrapped, "max_episode_steps", None)
     if not horizon:
         raise ValueError(f"env {env_id!r} has no fixed episode length (max_episode_steps)")
     high = np.asarray(env.action_space.high, dtype=np.float64)

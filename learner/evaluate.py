@@ -30,9 +30,7 @@ def _writer():
     try:
         from teleop.mcap_io import write_episode
     except ImportError as exc:
-        raise ValueError(
-            f"--record needs teleop.mcap_io.write_episode, which is unavailable ({exc})"
-        ) from exc
+        raise ValueError(f"--record needs teleop.mcap_io.write_episode, which is unavailable ({exc})") from exc
     return write_episode
 
 

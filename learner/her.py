@@ -27,9 +27,7 @@ class HerIndices(NamedTuple):
     relabel: np.ndarray  # (B,) bool
 
 
-def her_indices(
-    rng: np.random.Generator, lengths: np.ndarray, batch_size: int, p_future: float
-) -> HerIndices:
+def her_indices(rng: np.random.Generator, lengths: np.ndarray, batch_size: int, p_future: float) -> HerIndices:
     """Uniform episode, uniform step inside it, and a future step t' = t + 1 + floor(U * (T - t))."""
     n = len(lengths)
     episode = rng.integers(0, n, batch_size)

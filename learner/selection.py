@@ -77,7 +77,5 @@ def select_for_expert(
     if trivial_return is not None:
         route = np.where(cand_return >= trivial_return, Route.TRIVIAL, route)
     success = np.asarray(cand_success_final if require_final_success else cand_success_any, bool)
-    route = np.where(
-        success, route, np.where(np.asarray(cand_success_any, bool), Route.NOT_FINAL, Route.FAILED)
-    )
+    route = np.where(success, route, np.where(np.asarray(cand_success_any, bool), Route.NOT_FINAL, Route.FAILED))
     return Selection(route.astype(np.int64), nearest.astype(np.int64), d_min)

@@ -79,9 +79,7 @@ class ToyRotateEnv(gym.Env):
         self.horizon, self.max_angle = horizon, max_angle
         self.rotation_threshold = TOY_ROTATE.threshold
         box = lambda n: spaces.Box(-1.0, 1.0, (n,), dtype=np.float64)  # noqa: E731
-        self.observation_space = spaces.Dict(
-            {"observation": box(4), "achieved_goal": box(7), "desired_goal": box(7)}
-        )
+        self.observation_space = spaces.Dict({"observation": box(4), "achieved_goal": box(7), "desired_goal": box(7)})
         self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self._q = np.array([1.0, 0, 0, 0])
         self._qg = np.array([1.0, 0, 0, 0])

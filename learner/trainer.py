@@ -186,11 +186,7 @@ class Trainer:
             norm_clip=cfg.norm_clip,
         )  # fmt: skip
         self.agent = DDPG(*dims, info.max_u, params, device)
-        self.disc = (
-            Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device)
-            if self.gail
-            else None
-        )
+        self.disc = Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device) if self.gail else None
         anneal = cfg.anneal_epochs or cfg.epochs
         self.delta_schedule = Schedule(cfg.delta_schedule, cfg.delta_start, cfg.delta_end, anneal)
         self.fraction_schedule = Schedule(

@@ -96,9 +96,7 @@ def hold_arrays(successes: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray
     return lengths, counts.astype(np.int64), best, first.astype(np.int64)
 
 
-def analyze_episodes(
-    episodes: Sequence[Episode], name: str = "demos", source: str = "", errors=None
-) -> SetAnalysis:
+def analyze_episodes(episodes: Sequence[Episode], name: str = "demos", source: str = "", errors=None) -> SetAnalysis:
     """Per-episode numbers of one set of Episodes (what `load_episodes` returned)."""
     eps = list(episodes)
     for ep in eps:
@@ -136,9 +134,9 @@ def set_summary(a: SetAnalysis) -> dict[str, Any]:
         "episodes": a.n,
         "goal_distance_bin_edges": GOAL_DISTANCE_BIN_EDGES.tolist(),
         "goal_distance_density": goal_distance_density(a.goal_distance).tolist(),
-        "goal_distance_counts": np.histogram(
-            np.clip(a.goal_distance, 0.0, np.pi), bins=GOAL_DISTANCE_BIN_EDGES
-        )[0].tolist(),
+        "goal_distance_counts": np.histogram(np.clip(a.goal_distance, 0.0, np.pi), bins=GOAL_DISTANCE_BIN_EDGES)[
+            0
+        ].tolist(),
         "mean_goal_distance": _mean(a.goal_distance),
         "mean_time_at_goal_fraction": _mean(a.time_at_goal_fraction),
         "mean_longest_hold": _mean(a.longest_hold),
@@ -367,9 +365,7 @@ def format_report(summary: dict, per_episode: bool = False) -> str:
     edges = summary["goal_distance_bin_edges"]
     lines.append("")
     names = [s["name"][:10] for s in summary["sets"]]
-    lines.append(
-        f"{'goal distance [deg]':<20} " + " ".join(f"{n:>10}" for n in names) + "   (density, 1/rad)"
-    )
+    lines.append(f"{'goal distance [deg]':<20} " + " ".join(f"{n:>10}" for n in names) + "   (density, 1/rad)")
     for b in range(len(edges) - 1):
         lo, hi = math.degrees(edges[b]), math.degrees(edges[b + 1])
         vals = " ".join(f"{s['goal_distance_density'][b]:>10.3f}" for s in summary["sets"])
@@ -379,9 +375,7 @@ def format_report(summary: dict, per_episode: bool = False) -> str:
         if not sess:
             continue
         lines.append("")
-        lines.append(
-            f"{s['name']}: session kept {sess['kept']}/{sess['attempted']} ({_fmt(sess['kept_rate'], '.0%')})"
-        )
+        lines.append(f"{s['name']}: session kept {sess['kept']}/{sess['attempted']} ({_fmt(sess['kept_rate'], '.0%')})")
         if sess.get("kept_rate_per_bin"):
             for b, r in enumerate(sess["kept_rate_per_bin"]):
                 if sess["attempted_per_bin"][b]:

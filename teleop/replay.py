@@ -5,7 +5,9 @@ Why it is built this way:
   is generated from, with forward kinematics batched over the episode in numpy: one Transform3D column
   per link for the whole episode, no physics client needed (a test checks it against PyBullet's
   `link_poses`). Every link is a flat child of `<episode>/hand` carrying its world pose, so an entity's
-  transform is readable on its own in the .rrd.
+  transform is readable on its own in the .rrd. (rerun 0.41's URDF loader does draw capsules, but
+  animates through named coordinate frames shared by the recording; per-episode entities keep episodes
+  apart without frame prefixes.)
 - Bulk data goes through `rr.send_columns` (one call per entity per episode): a 100-step episode is
   logged in a few tens of milliseconds, where per-step `rr.log` manages ~440 steps/s.
 - Each episode lives under its own entity path `/<episode_id>` and gets its own tab in the blueprint.
@@ -222,9 +224,7 @@ def _static_geometry(rec, root: str) -> None:
             # MuJoCo capsules are centred on pos with a half-length along local z; rerun's start at one end.
             quats = np.array([s.quat for s in caps], float)
             halves = np.array([s.size[1] for s in caps])
-            starts = np.array([s.pos for s in caps], float) - rotate(
-                quats, np.c_[0 * halves, 0 * halves, halves]
-            )
+            starts = np.array([s.pos for s in caps], float) - rotate(quats, np.c_[0 * halves, 0 * halves, halves])
             rec.log(
                 f"{root}/{b.name}/capsules",
                 rr.Capsules3D(
@@ -338,9 +338,7 @@ def log_episode(
         _log_camera(rec, root, obs, camera_size)
     md = {k: v for k, v in ep.metadata.items() if k != "settings"}
     text = "\n".join(f"- **{k}**: `{json.dumps(v) if not isinstance(v, str) else v}`" for k, v in md.items())
-    rec.log(
-        f"{root}/info", rr.TextDocument(f"# {item.name}\n\n{text}", media_type="text/markdown"), static=True
-    )
+    rec.log(f"{root}/info", rr.TextDocument(f"# {item.name}\n\n{text}", media_type="text/markdown"), static=True)
     return root
 
 
@@ -370,9 +368,7 @@ def _log_leap(rec, root: str, messages: list[dict]) -> None:
             columns=rr.LineStrips3D.columns(strips=flat).partition([len(b) for b in bones]),
         )
     rec.log(f"{root}/leap/points", rr.Points3D.from_fields(radii=0.004, colors=[(90, 160, 255)]), static=True)
-    rec.log(
-        f"{root}/leap/bones", rr.LineStrips3D.from_fields(radii=0.002, colors=[(90, 160, 255)]), static=True
-    )
+    rec.log(f"{root}/leap/bones", rr.LineStrips3D.from_fields(radii=0.002, colors=[(90, 160, 255)]), static=True)
 
 
 def _log_camera(rec, root: str, obs: np.ndarray, size: tuple[int, int]) -> None:
@@ -390,9 +386,7 @@ def _log_camera(rec, root: str, obs: np.ndarray, size: tuple[int, int]) -> None:
             ph.set_joint_positions(s[: J.N_JOINTS])
             ph.set_block_pose(s[-7:-4], s[-4:])
             rgb = ph.render(w, h)
-            ok, buf = cv2.imencode(
-                ".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85]
-            )
+            ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
             if not ok:
                 raise RuntimeError("JPEG encoding failed")
             blobs.append(buf.tobytes())
@@ -455,12 +449,24 @@ def replay(
         rec.save(tmp, default_blueprint=bp)
     elif spawn:
         rec.spawn(default_blueprint=bp)
+    ok = False
     try:
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         roots = [log_episode(rec, it, joints=names, camera=camera, camera_size=camera_size) for it in items]
         rec.flush()
+        ok = True
+    except RuntimeError as exc:
+        if save is None and spawn:  # no display, no viewer binary: say what to do instead
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ValueError(f"cannot reach the rerun viewer ({msg}); use --save FILE.rrd") from None
+        raise
     finally:
-        rec.disconnect()  # writes the .rrd footer
+        try:
+            rec.disconnect()  # writes the .rrd footer
+        except RuntimeError:
+            pass
+        if tmp is not None and not ok:
+            tmp.unlink(missing_ok=True)
     if tmp is not None:
         tmp.replace(out)
     return ReplayResult(roots, out, time.perf_counter() - t0)
@@ -504,19 +510,13 @@ def resimulate(ep: Episode, name: str = "episode") -> ResimResult:
     env = gym.make(env_id, max_episode_steps=max(len(ep), 1))
     try:
         obs, _ = env.reset(seed=int(seed))
-        init = (
-            np.asarray(env.unwrapped.initial_quat).tolist()
-            if hasattr(env.unwrapped, "initial_quat")
-            else None
-        )
+        init = np.asarray(env.unwrapped.initial_quat).tolist() if hasattr(env.unwrapped, "initial_quat") else None
         want_i, want_g = md.get("initial_quat"), md.get("goal_quat")
         options = None
         if (want_i is not None and list(want_i) != init) or (
             want_g is not None and list(want_g) != np.asarray(obs["desired_goal"][3:7]).tolist()
         ):
-            options = {
-                k: [float(x) for x in v] for k, v in (("initial_quat", want_i), ("goal_quat", want_g)) if v
-            }
+            options = {k: [float(x) for x in v] for k, v in (("initial_quat", want_i), ("goal_quat", want_g)) if v}
             obs, _ = env.reset(seed=int(seed), options=options)
         sim_obs, sim_ag = [obs["observation"]], [obs["achieved_goal"]]
         for a in np.asarray(ep.actions, dtype=np.float64):

@@ -8,16 +8,21 @@ drives the right Shadow hand as its mirror image and every later formula is side
 
 Each joint inverts the Shadow model's own chain (axes from the kinematic table), so a skeleton generated
 with that chain comes back unchanged (tests/test_retarget.py):
-- fingers: abduction is the proximal bone's angle in the palm plane (faded out as the bone points along the
-  palm normal, where it is undefined); MCP flexion its elevation out of the knuckle frame (the metacarpal,
-  carp→mcp, or the palm's z where the file lacks carpPosition); PIP and DIP flexion the signed angles
-  between consecutive bones about the finger's lateral axis (a bone basis x row where the file has bases).
-  The Shadow hand couples J0 = J1, so both get (PIP + DIP) / 2: the summed distal flexion, which puts the
-  fingertip where the human's is, is preserved.
+- fingers: abduction is the proximal bone's angle in the palm plane, exact up to J2 = 1.41 rad and then
+  blended into parallel fingers (Shadow J3 = 0) by J2 = 1.54 rad, as the bone comes to point along the palm
+  normal where the angle is undefined (`_spread`); MCP flexion its elevation out of the knuckle frame (the
+  metacarpal, carp→mcp, or the palm's z where the file lacks carpPosition), past 90° where the bone points
+  back; PIP and DIP flexion the bends between consecutive bones, signed by the finger's lateral axis
+  (projected onto a bone basis x row where the file has bases). The Shadow hand couples J0 = J1, so both
+  get (PIP + DIP) / 2: the summed distal flexion, which puts the fingertip where the human's is, is kept.
+  Round trip (tests/test_retarget.py): within 1e-9 rad everywhere inside the limits with J2 <= 1.4, except
+  LFJ4 (below) and THJ4/THJ2/THJ1 for THJ3 < asin(0.3) (the thumb, below).
 - the thumb: the Leap thumb's proximal bone (anatomically the metacarpal) in the thumb-base frame (the palm
-  frame turned 45° about y, as `thbase` is) gives THJ3 (polar angle) and THJ4 (azimuth); the next bone in
-  the frame those clipped joints reach gives THJ2/THJ1; THJ0 is the interphalangeal bend.
-- the wrist: the forearm direction (elbow→wrist, or the arm basis) seen from the palm; 0 without arm data.
+  frame turned 45° about y, as `thbase` is) gives THJ3 (polar angle) and THJ4 (azimuth, faded to 0 as
+  sin THJ3 < 0.3: at THJ3 = 0 THJ4 turns the bone about itself); the next bone in the frame those clipped
+  joints reach gives THJ2/THJ1; THJ0 is the interphalangeal bend.
+- the wrist: palm = forearm · Ry(WRJ1) · Rx(WRJ0), inverted from the forearm direction (elbow→wrist, or the
+  arm basis) seen from the palm; 0 without arm data.
 `human_to_robot` then maps human ranges onto the Shadow's where they differ (the abduction joints; LFJ4,
 unobservable with Leap's rigid palm, follows a grasp synergy).
 
@@ -137,6 +142,13 @@ def _flex(u, v, axis):
     return np.arctan2(_dot(_cross(u, v), axis), _dot(u, v))
 
 
+def _hinge(u, v, axis):
+    """The angle from bone u to bone v, signed by `axis`: a hinge's bend whatever plane it is in, so a
+    lateral axis that is only roughly right (the held spread near 90° MCP flexion) gives it exactly."""
+    c = _cross(u, v)
+    return np.arctan2(np.copysign(np.sqrt(_dot(c, c)), _dot(c, axis)), _dot(u, v))
+
+
 def _lateral_from_bases(bases_s: np.ndarray, ref: np.ndarray, bone: np.ndarray) -> np.ndarray:
     """Bone basis x rows (palm coords) made perpendicular to `bone` and signed like `ref`; NaN if absent."""
     x = bases_s - _dot(bases_s, bone)[..., None] * bone
@@ -192,14 +204,13 @@ def raw_joint_angles(a: HandArrays) -> np.ndarray:
     mcp = np.arctan2(-dy, np.copysign(np.hypot(dx, dz), dz))  # past 90° when the bone points back
     sa = _spread(dx, dz)[..., None]  # the same abduction in the knuckle frame
     lat = _unit(np.cos(sa) * x_m - np.sin(sa) * meta)  # lateral axis of the proximal bone (J1/J0 hinge)
-    lat_mid = lat_dist = lat
-    if have_bases:
+    pip = _hinge(prox, mid, lat)
+    dip = _hinge(mid, dist, lat)
+    if have_bases:  # about the bone bases' own lateral axes where the file has them
         lb = _lateral_from_bases(bx[:, 1:, 2], lat, mid)
-        lat_mid = np.where(np.isfinite(lb).all(-1, keepdims=True), lb, lat)
+        pip = np.where(np.isfinite(lb).all(-1), _flex(prox, mid, lb), pip)
         lb = _lateral_from_bases(bx[:, 1:, 3], lat, dist)
-        lat_dist = np.where(np.isfinite(lb).all(-1, keepdims=True), lb, lat)
-    pip = _flex(prox, mid, lat_mid)
-    dip = _flex(mid, dist, lat_dist)
+        dip = np.where(np.isfinite(lb).all(-1), _flex(mid, dist, lb), dip)
     distal = 0.5 * (pip + dip)  # coupled J1 = J0 keeps the summed flexion
     q[:, _IDX_J3] = abduct
     q[:, _IDX_J2] = mcp

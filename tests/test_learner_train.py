@@ -230,9 +230,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert rc == 2 and "unknown env id 'Nope-v0'" in capsys.readouterr().err
     out.mkdir()
     (out / "checkpoint.pt").write_bytes(b"\x00garbage")
-    rc = main(
-        ["train", "--algo", "ddpg-her", "--env", ENV, "--out", str(out), "--preset", "smoke", "--resume"]
-    )
+    rc = main(["train", "--algo", "ddpg-her", "--env", ENV, "--out", str(out), "--preset", "smoke", "--resume"])
     err = capsys.readouterr().err
     assert rc == 2 and "unreadable" in err and len(err.strip().splitlines()) == 1
     assert main(["evaluate", str(tmp_path / "none")]) == 2

@@ -58,9 +58,7 @@ def run_env(seed: int, T: int) -> Episode:
     }
     env.close()
     jt = J.actuators_to_joints(J.action_to_targets(np.array(A))) + 0.01  # stands in for retargeted targets
-    return Episode(
-        np.array(O), np.array(AG), np.array(DG), np.array(A), np.array(R), np.array(S, bool), md, jt
-    )
+    return Episode(np.array(O), np.array(AG), np.array(DG), np.array(A), np.array(R), np.array(S, bool), md, jt)
 
 
 @pytest.fixture(scope="module")
@@ -155,21 +153,15 @@ def test_rrd_holds_hand_block_target_and_series(demo_dir, saved):
         assert rrd[f"{root}/hand/ffproximal/capsules"]["static"]["Capsules3D:radii"] == pytest.approx([0.01])
         block = rrd[f"{root}/block"]
         assert block["step"] == states
-        np.testing.assert_allclose(
-            first(block["Transform3D:translation"]), ep.observations[:, -7:-4], atol=1e-6
-        )
+        np.testing.assert_allclose(first(block["Transform3D:translation"]), ep.observations[:, -7:-4], atol=1e-6)
         np.testing.assert_allclose(
             first(block["Transform3D:quaternion"])[:, [3, 0, 1, 2]], ep.observations[:, -4:], atol=1e-6
         )
         target = rrd[f"{root}/target"]
         assert target["step"] == states
         dg = np.concatenate([ep.desired_goals, ep.desired_goals[-1:]])
-        np.testing.assert_allclose(
-            first(target["Transform3D:translation"]), dg[:, :3] + TARGET_OFFSET, atol=1e-6
-        )
-        np.testing.assert_allclose(
-            first(target["Transform3D:quaternion"])[:, [3, 0, 1, 2]], dg[:, 3:], atol=1e-6
-        )
+        np.testing.assert_allclose(first(target["Transform3D:translation"]), dg[:, :3] + TARGET_OFFSET, atol=1e-6)
+        np.testing.assert_allclose(first(target["Transform3D:quaternion"])[:, [3, 0, 1, 2]], dg[:, 3:], atol=1e-6)
         assert rrd[f"{root}/target/cube"]["static"]["Boxes3D:colors"][0] & 0xFF < 255  # translucent
         series = {k.rsplit("/", 1)[1]: v for k, v in rrd.items() if k.startswith(f"{root}/series/")}
         assert series["goal_distance"]["step"] == states

@@ -215,9 +215,7 @@ def test_filter_is_rate_independent():
 
 def test_alpha_one_is_unfiltered():
     rec = load_recording(FIXTURES / "grasp-0.1.json.lz")
-    np.testing.assert_array_equal(
-        retarget_batch(rec.frames, alpha=1.0), retarget_batch(rec.frames, smooth=False)
-    )
+    np.testing.assert_array_equal(retarget_batch(rec.frames, alpha=1.0), retarget_batch(rec.frames, smooth=False))
 
 
 def test_calibration_maps_the_neutral_segment_to_the_zero_pose():

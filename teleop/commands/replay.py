@@ -35,9 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="re-simulate the recorded actions in a fresh env and report the largest state deviation "
         "(no viewer; add --save to also write the .rrd); exit 1 when it exceeds --tolerance",
     )
-    p.add_argument(
-        "--tolerance", type=float, default=0.0, help="--resim: largest deviation accepted (default 0)"
-    )
+    p.add_argument("--tolerance", type=float, default=0.0, help="--resim: largest deviation accepted (default 0)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -24,12 +24,8 @@ from teleop.sources.hands import check_side
 # ------------------------------------------------------------------------------------- hand model
 # Knuckles (mcp; the thumb's carpometacarpal base) in the palm frame, mm, and bone lengths, mm: a
 # Leap-sized adult hand (positions as the Leap reports them relative to its palm).
-_KNUCKLES = np.array(
-    [[25.0, -1.0, -53.0], [25.0, 2.0, 15.0], [1.3, 3.0, 20.0], [-19.5, 3.0, 16.5], [-37.0, -3.0, 8.0]]
-)
-_BONES = np.array(
-    [[46.0, 32.0, 24.0], [40.0, 23.0, 17.0], [45.0, 27.0, 18.0], [42.0, 26.0, 18.0], [33.0, 19.0, 17.0]]
-)
+_KNUCKLES = np.array([[25.0, -1.0, -53.0], [25.0, 2.0, 15.0], [1.3, 3.0, 20.0], [-19.5, 3.0, 16.5], [-37.0, -3.0, 8.0]])
+_BONES = np.array([[46.0, 32.0, 24.0], [40.0, 23.0, 17.0], [45.0, 27.0, 18.0], [42.0, 26.0, 18.0], [33.0, 19.0, 17.0]])
 _META = 60.0  # metacarpal length (mm) where carp positions are emitted
 _J = JOINT_INDEX
 
@@ -316,9 +312,7 @@ class Synthetic(Source):
     ):
         super().__init__()
         if generator not in _GENERATORS:
-            raise SourceError(
-                f"unknown generator {generator!r}; available: {', '.join(available_generators())}"
-            )
+            raise SourceError(f"unknown generator {generator!r}; available: {', '.join(available_generators())}")
         cls = _GENERATORS[generator]
         self.fps = float(fps or cls.fps)
         if self.fps <= 0:

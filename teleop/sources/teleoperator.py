@@ -47,6 +47,10 @@ class TeleopProfile:
     overshoot: tuple[float, float] = (0.0, 0.5)  # wrist corrections overshoot by this fraction
     speed: float = 1.5  # rad/s, fastest joint motion
     hold_band: float = 0.06  # rad: close enough, stop correcting
+    start_s: tuple[float, float] = (0.3, 1.0)  # settling into the device before acting
+    entry_wrist: tuple[float, float] = (-0.2, 0.1)  # where the wrist drifts to meanwhile (rad)
+    satisfied_s: tuple[float, float] = (0.3, 1.2)  # holds the goal this long, then relaxes
+    reengage: float = 0.3  # chance of trying again after relaxing
     attempts: int = 2  # rehearsed finger moves an episode (the skill limit)
     candidates: int = 6  # moves rehearsed per attempt
     min_gain: float = 0.05  # rad a rehearsed move must gain to be tried for real
@@ -59,7 +63,7 @@ class TeleopProfile:
         if unknown:
             raise SourceError(f"teleoperator: unknown option(s) {unknown}; known: {sorted(known)}")
         vals = dict(options)
-        for key in ("lag_s", "overshoot"):
+        for key in ("lag_s", "overshoot", "start_s", "entry_wrist", "satisfied_s"):
             if key in vals:
                 vals[key] = tuple(float(v) for v in np.broadcast_to(vals[key], (2,)))
         prof = cls(**vals)
@@ -119,11 +123,26 @@ class Teleoperator(Generator):
         self.tremor = np.zeros(J.N_JOINTS)
         self.palm_tremor = np.zeros(3)
         self.stats["episodes"] += 1
+        p, r = self.profile, self.rng
+        self.satisfied_ticks = int(round(r.uniform(*p.satisfied_s) * self.fps))
+        self.at_goal = 0
+        self.engaged = True
+        # Settling in: the hand wanders from the start pose before the operator starts to act.
+        entry = _with(self.q, WRJ1=r.uniform(*p.entry_wrist))
+        start = max(1, int(round(r.uniform(*p.start_s) * self.fps)))
+        self.queue = (_ramp(self.q, entry, self.max_step / 2) + [entry] * start)[:start]
 
     def _decide(self, obs: dict) -> list[np.ndarray]:
         ag, g = np.asarray(obs["achieved_goal"]), np.asarray(obs["desired_goal"])
         d = float(rotation_distance(ag, g))
         p = self.profile
+        if not self.engaged:
+            return [self.q] * 5
+        if self.at_goal >= self.satisfied_ticks:  # done, as far as the operator is concerned: relax
+            self.at_goal = 0
+            self.engaged = bool(self.rng.random() < p.reengage)
+            relaxed = _with(self.q, WRJ1=0.5 * self.q[_W] + 0.5 * self.rng.uniform(*p.entry_wrist))
+            return _ramp(self.q, relaxed, self.max_step / 2) + [relaxed] * int(self.rng.integers(5, 20))
         if d < p.hold_band:
             return [self.q] * 2
         yaw_err = _wrap(float(yaw(g[3:7]) - yaw(ag[3:7])))
@@ -195,6 +214,9 @@ class Teleoperator(Generator):
         if self._goal is None or not np.array_equal(self._goal, observation["desired_goal"]):
             self._new_episode(observation)
         self.history.append(observation)
+        seen = self.history[0]
+        at_goal = float(rotation_distance(seen["achieved_goal"], seen["desired_goal"])) < 0.1
+        self.at_goal = self.at_goal + 1 if at_goal else 0
         if not self.queue:
             self.queue = self._decide(self.history[0])  # the oldest kept: `lag` ticks ago
         self.q = self.queue.pop(0)
