@@ -7,15 +7,47 @@ its own DIRECT connection. Quaternions cross the boundary here: pybullet's (x,y,
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
 
 from shadowhand_env import joints as J
 from shadowhand_env.kinematics import MOUNT_EULER, MOUNT_POSITION
 from shadowhand_env.rotations import from_euler, from_pybullet, to_pybullet
 from shadowhand_env.urdf import URDF_PATH
+
+
+class _QuietStdout:
+    """Silence fd 1 for a moment: pybullet's C code prints a 'pybullet build time' banner to stdout (on
+    import and on the first connect), which would otherwise land in every command's output."""
+
+    def __enter__(self) -> None:
+        sys.stdout.flush()
+        self._saved = os.dup(1)
+        self._null = open(os.devnull, "w")  # noqa: SIM115 - closed in __exit__
+        os.dup2(self._null.fileno(), 1)
+
+    def __exit__(self, *exc) -> None:
+        try:  # the banner may sit in C's stdio buffer: flush it into /dev/null before fd 1 returns
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):
+            pass
+        os.dup2(self._saved, 1)
+        os.close(self._saved)
+        self._null.close()
+
+
+def _import_pybullet():
+    with _QuietStdout():
+        import pybullet
+    return pybullet
+
+
+pb = _import_pybullet()
 
 
 @dataclass(frozen=True)
@@ -57,7 +89,8 @@ class HandPhysics:
 
     def __init__(self, config: PhysicsConfig | None = None) -> None:
         self.config = config or PhysicsConfig()
-        self.client = pb.connect(pb.DIRECT)
+        with _QuietStdout():
+            self.client = pb.connect(pb.DIRECT)
         self._build()
 
     def _build(self) -> None:

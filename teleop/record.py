@@ -68,6 +68,7 @@ class RecordConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     created: str | None = None  # the files' `created` stamp; None = now (set it for byte-equal files)
     progress: bool = True  # a line per episode on stderr
+    keep: int | None = None  # stop once the session has kept this many (None: run all attempts)
 
     def recording_settings(self) -> dict[str, Any]:
         """What determines the episodes' content (stored in every file, checked on resume); the
@@ -99,6 +100,7 @@ class EpisodeOutcome:
     first_success_step: int | None
     episode_return: float
     source_episode: int | None = None
+    goal_distance: float | None = None  # d(g_init, g_d), rad: for the kept rate per distance bin
 
 
 @dataclass
@@ -499,6 +501,8 @@ def record(config: RecordConfig) -> RecordResult:
         if plan is None and attempt > 0 and not source.closed_loop:
             _skip_ticks(feed, attempt * length_default)  # resume an open-loop stream where it was cut
         while total is None or attempt < total:
+            if cfg.keep is not None and session["kept"] >= cfg.keep:
+                break
             ep_plan = plan[attempt] if plan is not None else None
             no_seed = ep_plan is None or ep_plan.get("seed") is None
             seed = episode_seed(cfg.seed, attempt) if no_seed else int(ep_plan["seed"])
@@ -514,7 +518,7 @@ def record(config: RecordConfig) -> RecordResult:
                 session["incomplete_steps_at_end"] = rows
                 break
             steps_done += len(rows["actions"])
-            outcome = _judge(rows, attempt, seed, stream_episode, cfg.hold_steps)
+            outcome = _judge(rows, attempt, seed, stream_episode, cfg.hold_steps, env)
             if outcome.kept:
                 name = episode_filename(number)
                 metadata = _metadata(cfg, outcome, Path(name).stem, initial_quat, goal_quat)
@@ -589,7 +593,7 @@ def _open(cfg: RecordConfig):
 
 
 def _judge(
-    rows: dict, attempt: int, seed: int, stream_episode: int | None, hold_steps: int
+    rows: dict, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None
 ) -> EpisodeOutcome:
     """The hold filter's verdict on a finished episode (and a guard against a blown-up simulation)."""
     stats = hold_stats(rows["successes"])
@@ -609,6 +613,7 @@ def _judge(
         first_success_step=stats.first_success_step,
         episode_return=float(np.sum(rows["rewards"])),
         source_episode=stream_episode,
+        goal_distance=_goal_distance(env, rows),
     )
 
 
@@ -642,6 +647,14 @@ def _skip_ticks(feed: TickFeed, ticks: int) -> None:
     for _ in range(ticks):
         if feed.next(None) is None:
             return
+
+
+def _goal_distance(env, rows: dict) -> float | None:
+    """d(g_init, g_d) with the env family's distance (the analysis bins kept rates by it)."""
+    spec = getattr(getattr(env, "unwrapped", env), "goal_spec", None)
+    if spec is None or not len(rows["desired_goals"]):
+        return None
+    return float(spec.distance(rows["achieved_goals"][0], rows["desired_goals"][0]))
 
 
 def _run_episode(env, feed: TickFeed, obs, length: int) -> dict | int:

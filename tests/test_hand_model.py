@@ -1,10 +1,10 @@
 import csv
 
 import numpy as np
-import pybullet as pb
 
 from shadowhand_env import joints as J
 from shadowhand_env.kinematics import BODIES
+from shadowhand_env.physics import pb
 from shadowhand_env.rotations import from_axis_angle, from_euler
 from shadowhand_env.urdf import URDF_PATH, generate_urdf
 

@@ -51,6 +51,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hand", choices=("right", "left"), default="right", help="which tracked hand drives")
     p.add_argument("--episode-length", type=int, default=None, metavar="T", help="control steps an episode")
     p.add_argument("--resume", action="store_true", help="continue the session in --out")
+    p.add_argument("--keep", type=int, default=None, metavar="N", help="stop once N episodes are kept")
+    p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a generator option (repeatable; VALUE is JSON, e.g. --option lag_s=[0.1,0.2] --option mode=joints)",
+    )
+
+
+def parse_options(pairs: list[str]) -> dict:
+    import json
+
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise UserError(f"--option wants KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value  # a bare word: a string
+    return out
 
 
 def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> dict:
@@ -82,6 +105,18 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
     for key, value in (("hand", args.hand), ("side", args.hand)):
         if key in params:
             kwargs[key] = value
+    if "seed" in params:
+        kwargs["seed"] = args.seed  # the run seed also seeds a generator
+    options = parse_options(getattr(args, "option", []) or [])
+    if "options" in params:
+        from teleop.sources.synthetic import _GENERATORS
+
+        gen = _GENERATORS.get(kwargs.get("generator", ""))
+        if gen is not None and "env_id" in inspect.signature(gen.__init__).parameters:
+            options.setdefault("env_id", args.env)  # a planning generator rehearses on the same task
+        kwargs["options"] = options
+    elif options:
+        raise UserError(f"source {name!r} takes no --option")
     if "duration_s" in params and episodes is not None:
         kwargs["duration_s"] = episodes * (args.episode_length or DEFAULT_EPISODE_STEPS) * CONTROL_PERIOD_S
     return kwargs
@@ -105,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
         hand=args.hand,
         resume=args.resume,
         episode_length=args.episode_length,
+        keep=args.keep,
     )
     result = record(cfg)
     rate = result.steps_per_second

@@ -296,6 +296,7 @@ class Synthetic(Source):
     """kwargs: generator (name, default "grasp"), seed, duration_s or frames (default 4 s), fps (default:
     the generator's), hand ("right" | "left", for hand generators).
 
+    `options` go to the generator (e.g. the teleoperator's `TeleopProfile` fields).
     `produces` and `closed_loop` follow the generator. stats: frames, generator, seed, fps.
     """
 
@@ -309,6 +310,7 @@ class Synthetic(Source):
         frames: int | None = None,
         fps: float | None = None,
         hand: str = "right",
+        options: dict | None = None,
     ):
         super().__init__()
         if generator not in _GENERATORS:
@@ -321,8 +323,11 @@ class Synthetic(Source):
             frames = int(round((4.0 if duration_s is None else float(duration_s)) * self.fps))
         self.n_frames = int(frames)
         self.seed = seed
-        self.generator = cls(np.random.default_rng(seed), check_side(hand))
-        self.produces = cls.produces
+        try:
+            self.generator = cls(np.random.default_rng(seed), check_side(hand), **(options or {}))
+        except TypeError as exc:
+            raise SourceError(f"generator {generator!r}: bad options {options}: {exc}") from None
+        self.produces = self.generator.produces  # a generator may choose per instance (a mode option)
         self.closed_loop = cls.closed_loop
         self._k = 0
         self.stats.update(generator=generator, seed=seed, fps=self.fps)
@@ -334,3 +339,9 @@ class Synthetic(Source):
         self._k += 1
         self.stats["frames"] += 1
         return self.generator.frame(k, int(round(k * 1e6 / self.fps)), observation)
+
+    def close(self) -> None:
+        close = getattr(self.generator, "close", None)
+        if close is not None:
+            close()
+        super().close()

@@ -51,8 +51,9 @@ class TeleopProfile:
     entry_wrist: tuple[float, float] = (-0.2, 0.1)  # where the wrist drifts to meanwhile (rad)
     satisfied_s: tuple[float, float] = (0.3, 1.2)  # holds the goal this long, then relaxes
     reengage: float = 0.3  # chance of trying again after relaxing
-    attempts: int = 2  # rehearsed finger moves an episode (the skill limit)
-    candidates: int = 6  # moves rehearsed per attempt
+    attempts: int = 3  # rehearsed finger moves an episode (the skill limit)
+    candidates: int = 5  # moves rehearsed per attempt
+    max_try: float = 1.6  # rad: farther goals look hopeless; the operator fiddles with the wrist instead
     min_gain: float = 0.05  # rad a rehearsed move must gain to be tried for real
     mode: str = "hand"  # "hand" (Leap frames) or "joints"
 
@@ -150,6 +151,8 @@ class Teleoperator(Generator):
             aim = self.q[_W] + yaw_err / _WRIST_YAW_GAIN * (1.0 + self.rng.uniform(*p.overshoot))
             if _WRIST_LOW - 0.05 <= aim <= _WRIST_HIGH + 0.05:
                 return _ramp(self.q, _with(self.q, WRJ1=aim), self.max_step, hold=2)
+        if d > p.max_try:  # hopeless: turn the wrist about a bit, as if looking for a way
+            return _ramp(self.q, _with(self.q, WRJ1=self.rng.uniform(_WRIST_LOW, _WRIST_HIGH)), self.max_step, 3)
         if self.attempts_left <= 0:
             return [self.q] * 5  # given up: just hold on
         self.attempts_left -= 1
