@@ -291,16 +291,30 @@ def test_joint_stream_writer_is_atomic(tmp_path):
 
 
 # -------------------------------------------------------------------------------------- synthetic
+@pytest.fixture(scope="module")
+def block_observation():
+    import gymnasium as gym
+
+    import shadowhand_env  # noqa: F401
+
+    env = gym.make("ShadowHandBlockRotateZ-v0").unwrapped
+    obs, _ = env.reset(seed=0, options={"initial_quat": [1.0, 0, 0, 0], "goal_quat": [0.0, 0, 0, 1.0]})
+    env.close()
+    return obs
+
+
 @pytest.mark.parametrize("gen", available_generators())
-def test_synthetic_generators_are_seeded_and_inside_the_limits(gen):
+def test_synthetic_generators_are_seeded_and_inside_the_limits(gen, block_observation):
     def run(seed):
-        with make_source("synthetic", generator=gen, seed=seed, duration_s=1.0) as src:
-            return src, list(iter(src.read, None))
+        with make_source("synthetic", generator=gen, seed=seed, duration_s=3.0) as src:
+            # the teleoperator needs to see the scene: show it one (a real env observation)
+            obs = block_observation if gen == "teleoperator" else None  # servo also runs without one
+            return src, list(iter(lambda: src.read(obs), None))
 
     src, a = run(3)
     _, b = run(3)
     _, c = run(4)
-    assert len(a) == round(src.fps) and src.stats["generator"] == gen
+    assert len(a) == round(3 * src.fps) and src.stats["generator"] == gen
 
     def arr(frames):
         if src.produces == "joints":

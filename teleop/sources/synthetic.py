@@ -333,6 +333,7 @@ class Synthetic(Source):
         self.stats.update(generator=generator, seed=seed, fps=self.fps)
 
     def read(self, observation=None):
+        self.stats.update(getattr(self.generator, "stats", {}))  # a generator's own counters, if it keeps any
         if self._k >= self.n_frames:
             return None
         k = self._k

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, fields
+from numbers import Integral, Real
 
 import numpy as np
 
@@ -34,6 +35,7 @@ _W = J.JOINT_INDEX["WRJ1"]  # wrist joint about the palm normal: turning it carr
 _WRIST_LOW, _WRIST_HIGH = J.JOINT_LIMITS["WRJ1"]
 _WRIST_YAW_GAIN = -1.0  # block yaw change per radian of WRJ1 (measured: -0.45 rad -> +0.445 rad)
 _FINGERS = ("FF", "MF", "RF", "LF")
+_RANGES = ("lag_s", "overshoot", "start_s", "entry_wrist", "satisfied_s")  # [low, high] options
 
 
 @dataclass(frozen=True)
@@ -64,13 +66,45 @@ class TeleopProfile:
         if unknown:
             raise SourceError(f"teleoperator: unknown option(s) {unknown}; known: {sorted(known)}")
         vals = dict(options)
-        for key in ("lag_s", "overshoot", "start_s", "entry_wrist", "satisfied_s"):
+        for key in _RANGES:
             if key in vals:
-                vals[key] = tuple(float(v) for v in np.broadcast_to(vals[key], (2,)))
+                try:
+                    vals[key] = tuple(float(v) for v in np.broadcast_to(vals[key], (2,)))
+                except (TypeError, ValueError):
+                    raise SourceError(
+                        f"teleoperator: option {key} wants a number or [low, high], got {vals[key]!r}"
+                    ) from None
         prof = cls(**vals)
         if prof.mode not in ("hand", "joints"):
             raise SourceError(f"teleoperator: mode must be 'hand' or 'joints', not {prof.mode!r}")
+        prof._check()
         return prof
+
+    def _check(self) -> None:
+        """Bad values fail here, one line, before a recording starts (not as a crash mid-episode)."""
+
+        def real(v) -> bool:
+            return isinstance(v, Real) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+        def count(v) -> bool:
+            return isinstance(v, Integral) and not isinstance(v, bool) and v >= 0
+
+        rules = [(k, all(real(v) for v in getattr(self, k)), "finite") for k in _RANGES]
+        rules += [
+            ("lag_s", min(self.lag_s) >= 0, ">= 0"),
+            ("start_s", min(self.start_s) >= 0, ">= 0"),
+            ("satisfied_s", min(self.satisfied_s) >= 0, ">= 0"),
+            ("overshoot", min(self.overshoot) > -1, "> -1"),
+            ("speed", real(self.speed) and self.speed > 0, "a number > 0"),
+            ("tremor_corr", real(self.tremor_corr) and 0 <= self.tremor_corr <= 1, "in [0, 1]"),
+            ("reengage", real(self.reengage) and 0 <= self.reengage <= 1, "in [0, 1]"),
+        ]
+        for k in ("tremor_rad", "tremor_mm", "hold_band", "max_try", "min_gain"):
+            rules.append((k, real(getattr(self, k)) and getattr(self, k) >= 0, "a number >= 0"))
+        rules += [(k, count(getattr(self, k)), "an integer >= 0") for k in ("attempts", "candidates")]
+        for key, ok, want in rules:
+            if not ok:
+                raise SourceError(f"teleoperator: option {key} must be {want}, got {getattr(self, key)!r}")
 
 
 def _with(q: np.ndarray, **targets: float) -> np.ndarray:
@@ -104,6 +138,13 @@ class Teleoperator(Generator):
     def __init__(self, rng, side="right", env_id: str = "ShadowHandBlockRotateZ-v0", **options):
         super().__init__(rng, side)
         self.profile = p = TeleopProfile.from_options(options)
+        import gymnasium as gym
+
+        import shadowhand_env  # noqa: F401  (registers the ids the planning copy may use)
+
+        if env_id not in gym.registry:  # else it would fail at the first rehearsal, mid-recording
+            hand_ids = sorted(k for k in gym.registry if k.startswith("ShadowHand"))
+            raise SourceError(f"teleoperator: unknown env_id {env_id!r}; available: {', '.join(hand_ids)}")
         self.produces = p.mode
         self.env_id = env_id
         self.lag = int(round(rng.uniform(*p.lag_s) * self.fps))

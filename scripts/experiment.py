@@ -1,0 +1,61 @@
+"""The end-to-end experiment: four methods x several seeds from the shipped demo set, then `sagail compare`.
+
+Runs are resumable: re-running the script continues every unfinished run from its checkpoint (a run that
+does not fit one working session goes on in the next). Two runs go side by side, one torch thread each.
+
+    python scripts/experiment.py --epochs 10 --seeds 0 1 2 [--out runs/experiment] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ALGOS = ("goal-sagail", "goal-gail", "ddpgfd-her", "ddpg-her")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_one(algo: str, seed: int, args) -> tuple[str, int, float]:
+    run_dir = Path(args.out) / f"{algo}-s{seed}"
+    cmd = [sys.executable, "-m", "teleop.cli", "train", "--algo", algo, "--env", args.env, "--preset", args.preset,
+           "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(run_dir), "--threads", "1", "--quiet"]
+    if algo != "ddpg-her":
+        cmd += ["--demos", args.demos]
+    if (run_dir / "checkpoint.pt").exists():
+        cmd.append("--resume")
+    t = time.perf_counter()
+    log = open(Path(args.out) / f"{algo}-s{seed}.log", "a")  # noqa: SIM115
+    rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    log.close()
+    return f"{algo}-s{seed}", rc, time.perf_counter() - t
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=10)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--preset", default="cpu")
+    ap.add_argument("--env", default="ShadowHandBlockRotateZ-v0")
+    ap.add_argument("--demos", default=str(ROOT / "recordings" / "teleop-z-200"))
+    ap.add_argument("--out", default=str(ROOT / "runs" / "experiment"))
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    jobs = [(a, s) for s in args.seeds for a in ALGOS]
+    failed = 0
+    with ThreadPoolExecutor(args.jobs) as pool:
+        for name, rc, secs in pool.map(lambda j: run_one(*j, args), jobs):
+            print(f"{name}: {'ok' if rc == 0 else f'FAILED (exit {rc})'} in {secs:.0f} s", flush=True)
+            failed += rc != 0
+    runs = sorted(str(p) for p in Path(args.out).iterdir() if (p / "metrics.csv").exists())
+    subprocess.call([sys.executable, "-m", "teleop.cli", "compare", *runs, "--out", str(Path(args.out) / "compare")],
+                    cwd=ROOT)  # fmt: skip
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
