@@ -246,8 +246,9 @@ class HandPhysics:
     def render(self, width: int = 256, height: int = 256) -> np.ndarray:
         view = pb.computeViewMatrix([0.25, -0.3, 0.3], [-0.01, -0.03, 0.02], [0, 0, 1])
         proj = pb.computeProjectionMatrixFOV(45, width / height, 0.01, 2.0)
-        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
-                                             physicsClientId=self.client)  # fmt: skip
+        with _QuietStdout():  # the renderer prints pybullet's banner too
+            _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
+                                                 physicsClientId=self.client)  # fmt: skip
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3].copy()
 
     def close(self) -> None:

@@ -214,7 +214,10 @@ class TickFeed:
 
     A stream cut into consecutive episodes runs on one clock (tick k at t0 + k * period for the whole
     stream); a stream with its own episodes gets one clock per episode, from its first frame.
-    Closed-loop sources get the current observation with every read.
+    Closed-loop sources get the observation with every read. The resampler reads one frame ahead (to
+    know that a frame is the latest at its tick), so a closed-loop frame for tick k is made from the
+    observation of tick k-1: one control period (40 ms) of latency, deterministic, which the synthetic
+    teleoperator counts as part of its reaction lag.
     """
 
     def __init__(self, source: Source, period_us: int, retarget_fn=None) -> None:
@@ -476,7 +479,7 @@ def record(config: RecordConfig) -> RecordResult:
         source.close()
         env.close()
         raise
-    for stale in out.glob("*.partial"):  # writes a killed run never finished
+    for stale in out.glob("episode_*.partial"):  # writes a killed run never finished (not a live stream)
         stale.unlink()
     run_info = {"started": utc_now(), "resumed": bool(cfg.resume), "attempted": 0, "kept": 0}
     session["runs"].append(run_info)

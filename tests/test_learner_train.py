@@ -19,7 +19,6 @@ from teleop.cli import main
 
 torch.set_num_threads(1)
 ENV = "PointReach-v0"
-HAS_MCAP_IO = importlib.util.find_spec("teleop.mcap_io") is not None
 
 
 @pytest.fixture(scope="module")
@@ -236,33 +235,6 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["evaluate", str(tmp_path / "none")]) == 2
 
 
-@pytest.mark.skipif(HAS_MCAP_IO, reason="teleop.mcap_io exists: the record test below runs instead")
-def test_cli_record_without_writer_says_so(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert (
-        main(
-            [
-                "train",
-                "--algo",
-                "ddpg-her",
-                "--env",
-                ENV,
-                "--out",
-                str(out),
-                "--preset",
-                "smoke",
-                "--epochs",
-                "1",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
-    assert main(["evaluate", str(out), "--episodes", "2", "--record", str(tmp_path / "rec")]) == 2
-    assert "write_episode" in capsys.readouterr().err
-
-
-@pytest.mark.skipif(not HAS_MCAP_IO, reason="teleop.mcap_io (the MCAP reader/writer) is not there yet")
 def test_record_then_train_from_mcap_demos(tmp_path):
     from teleop.mcap_io import write_episode
 

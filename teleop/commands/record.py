@@ -107,6 +107,12 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
             kwargs[key] = value
     if "seed" in params:
         kwargs["seed"] = args.seed  # the run seed also seeds a generator
+    if "save" in params:  # a live source keeps the raw stream it received, to record the session again
+        from pathlib import Path
+
+        out = Path(args.out)
+        k = 1 + sum(1 for _ in out.glob("leap-stream*.jsonl")) if out.is_dir() else 1
+        kwargs["save"] = str(out / ("leap-stream.jsonl" if k == 1 else f"leap-stream-{k}.jsonl"))
     options = parse_options(getattr(args, "option", []) or [])
     if "options" in params:
         from teleop.sources.synthetic import _GENERATORS
