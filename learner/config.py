@@ -82,7 +82,7 @@ class TrainConfig:
     expert_fraction_start: float = 0.5
     expert_fraction_end: float = 0.0
     anneal_epochs: int | None = None  # None: the run's epochs (resolved when the run starts)
-    expert_fraction_floor: str = "union"  # "union": never below R_E's share of R_E u R_B; "none"
+    expert_fraction_floor: str = "blend"  # "blend": 0.5 annealed toward R_E's share of R_E u R_B; "union"; "none"
     # self-adaptive expert buffer
     c_comb: float | None = None  # None: 0.02 position goals, 0.25 rotation goals
     expert_cap_factor: int = 20  # R_E FIFO cap = factor x demos ...
@@ -101,7 +101,7 @@ class TrainConfig:
             "ddpgfd_mode": ("bc", "preload"), "gail_mix": ("paper", "add"),
             "delta_schedule": ("linear", "success", "constant"),
             "expert_fraction_schedule": ("linear", "success", "constant"),
-            "expert_fraction_floor": ("union", "none"), "device": ("cpu", "cuda", "auto"),
+            "expert_fraction_floor": ("blend", "union", "none"), "device": ("cpu", "cuda", "auto"),
         }  # fmt: skip
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

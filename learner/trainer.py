@@ -360,14 +360,10 @@ class Trainer:
         self.agent.g_norm.update(tr.g)
 
     def _expert_fraction(self, scheduled: float) -> float:
-        """Share of each policy batch from R_E: the schedule, floored (by default) at R_E's share of all
-        stored transitions, so annealing ends at uniform sampling of R_B u R_E rather than ignoring R_E."""
-        if self.R_E is None or len(self.R_E) == 0:
-            return 0.0
-        if self.cfg.expert_fraction_floor == "union":
-            n_e, n_b = self.R_E.n_transitions, self.R_B.n_transitions
-            scheduled = max(scheduled, n_e / max(1, n_e + n_b))
-        return float(scheduled)
+        return expert_fraction(
+            scheduled, self.cfg.expert_fraction_start, self.cfg.expert_fraction_floor,
+            0 if self.R_E is None else self.R_E.n_transitions, self.R_B.n_transitions,
+        )  # fmt: skip
 
     def _policy_update(self, delta: float, fraction: float) -> dict:
         cfg, B = self.cfg, self.cfg.batch_size
@@ -449,6 +445,25 @@ class Trainer:
             f"R_E {row['expert_buffer_episodes']} ({row['wall_time_s']:.0f}s)",
             file=sys.stderr,
         )
+
+
+def expert_fraction(scheduled: float, start: float, floor: str, n_expert: int, n_agent: int) -> float:
+    """Share of a policy batch drawn from R_E, given the schedule's value (0.5 at first, annealed).
+
+    "blend" (default): the batch starts at the schedule's 0.5 (the paper) and anneals toward uniform
+    sampling of R_B u R_E, not toward 0, so that the successful episodes Goal-SAGAIL routes into R_E
+    keep being sampled: f = s + (1 - s / start) * u, with u = R_E's share of all stored transitions.
+    "union": max(s, u). "none": s itself (annealing to 0 ignores R_E at the end).
+    """
+    if n_expert == 0:
+        return 0.0
+    u = n_expert / max(1, n_expert + n_agent)
+    if floor == "blend":
+        w = 1.0 - scheduled / start if start > 0 else 1.0
+        return float(np.clip(scheduled + w * u, 0.0, 1.0))
+    if floor == "union":
+        return float(max(scheduled, u))
+    return float(scheduled)
 
 
 def _push(stats: dict, values: dict) -> None:

@@ -376,3 +376,15 @@ def test_toy_envs_info_and_batched_reward():
         if importlib.util.find_spec("gymnasium_robotics") is not None:
             pytest.skip("gymnasium-robotics is installed")
         make_env("FetchPush-v4")
+
+
+def test_expert_share_of_the_policy_batch():
+    from learner.trainer import expert_fraction
+
+    # blend: 0.5 at first whatever the buffers hold, uniform over R_B u R_E once annealed, linear between
+    assert expert_fraction(0.5, 0.5, "blend", 200, 40) == 0.5
+    assert expert_fraction(0.0, 0.5, "blend", 300, 700) == 0.3
+    assert np.isclose(expert_fraction(0.25, 0.5, "blend", 300, 700), 0.25 + 0.5 * 0.3)
+    assert expert_fraction(0.1, 0.5, "union", 300, 700) == 0.3
+    assert expert_fraction(0.1, 0.5, "none", 300, 700) == 0.1
+    assert expert_fraction(0.5, 0.5, "blend", 0, 700) == 0.0  # no R_E: nothing from it
