@@ -25,7 +25,8 @@ def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, n
             raise ValueError(f"{d}/metrics.csv has no epochs yet")
         steps = np.array([float(r["env_steps"]) for r in rows])
         success = np.array([float(r["success_rate"]) for r in rows])
-        groups[(cfg.env_id, cfg.algo)].append((cfg.seed, steps, success))
+        wall = float(rows[-1].get("wall_time_s") or "nan")
+        groups[(cfg.env_id, cfg.algo)].append((cfg.seed, steps, success, wall))
     return dict(groups)
 
 
@@ -33,26 +34,36 @@ def summarize(groups) -> list[dict]:
     table = []
     for (env_id, algo), runs in sorted(groups.items()):
         grid = min((r[1] for r in runs), key=len)
-        curves = np.stack([np.interp(grid, s, y) for _, s, y in runs])
+        curves = np.stack([np.interp(grid, s, y) for _, s, y, _ in runs])
         mean = curves.mean(axis=0)
         reach = np.flatnonzero(mean >= 0.5)
         table.append({
             "env_id": env_id, "algo": algo, "seeds": len(runs), "env_steps": int(grid[-1]),
             "final_mean": float(mean[-1]), "final_std": float(curves[:, -1].std()),
             "best_mean": float(mean.max()), "steps_to_0.5": int(grid[reach[0]]) if len(reach) else None,
+            "at_25%": float(np.interp(0.25 * grid[-1], grid, mean)),
+            "at_50%": float(np.interp(0.5 * grid[-1], grid, mean)),
+            "wall_time_s": float(np.nanmean([r[3] for r in runs])),
             "grid": grid, "mean": mean, "std": curves.std(axis=0),
         })  # fmt: skip
     return table
 
 
+def steps_to_reach(entry: dict, level: float) -> int | None:
+    """First env-step count on the grid where the mean success reaches `level` (None: never)."""
+    hit = np.flatnonzero(entry["mean"] >= level - 1e-12)
+    return int(entry["grid"][hit[0]]) if len(hit) else None
+
+
 def format_table(table: list[dict]) -> str:
-    lines = [f"{'env':<28} {'algo':<12} {'seeds':>5} {'env steps':>10} {'final success':>15} {'best':>6} "
-             f"{'steps to 0.5':>12}"]  # fmt: skip
+    lines = [f"{'env':<28} {'algo':<12} {'seeds':>5} {'env steps':>10} {'@25%':>6} {'@50%':>6} "
+             f"{'final success':>15} {'best':>6} {'steps to 0.5':>12} {'wall s':>8}"]  # fmt: skip
     for t in table:
         reach = "-" if t["steps_to_0.5"] is None else str(t["steps_to_0.5"])
         lines.append(
-            f"{t['env_id']:<28} {t['algo']:<12} {t['seeds']:>5} {t['env_steps']:>10} "
-            f"{t['final_mean']:>8.3f} ± {t['final_std']:<4.2f} {t['best_mean']:>6.3f} {reach:>12}"
+            f"{t['env_id']:<28} {t['algo']:<12} {t['seeds']:>5} {t['env_steps']:>10} {t['at_25%']:>6.3f} "
+            f"{t['at_50%']:>6.3f} {t['final_mean']:>8.3f} ± {t['final_std']:<4.2f} {t['best_mean']:>6.3f} "
+            f"{reach:>12} {t['wall_time_s']:>8.0f}"
         )
     return "\n".join(lines)
 
@@ -92,6 +103,9 @@ def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
             "final_std",
             "best_mean",
             "steps_to_0.5",
+            "at_25%",
+            "at_50%",
+            "wall_time_s",
         ]
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
         w.writeheader()

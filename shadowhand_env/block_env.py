@@ -158,8 +158,9 @@ class ShadowHandBlockEnv(gym.Env):
         self.physics.command(targets)
         self.physics.step()
         obs = self._observation()
-        info = self._info(obs)
-        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        at_goal = bool(self.goal_spec.success(obs["achieved_goal"], obs["desired_goal"]))
+        info = self._info(obs, at_goal)
+        reward = at_goal - 1.0  # = compute_reward(ag, g, info): the same goal test, computed once
         return obs, reward, False, False, info
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
@@ -204,10 +205,9 @@ class ShadowHandBlockEnv(gym.Env):
     def _block_on_palm(self, block_pos: np.ndarray | None = None) -> bool:
         if block_pos is None:
             block_pos = self.physics.block_state()[0]
-        palm_pos, palm_q = self.physics.palm_pose()
         # Block centre in the palm frame: local y is the palm normal (negative = above the palm face),
         # local x across the palm, local z toward the fingers.
-        local = rotate(palm_q * np.array([1.0, -1.0, -1.0, -1.0]), block_pos - palm_pos)
+        local = self.physics.in_palm_frame(block_pos)
         height = -local[1]
         return bool(0.0 < height < 0.09 and -0.07 < local[0] < 0.09 and -0.04 < local[2] < 0.14)
 
@@ -219,10 +219,11 @@ class ShadowHandBlockEnv(gym.Env):
         obs = np.concatenate([q, dq, lin, ang, pos, quat])
         return {"observation": obs, "achieved_goal": achieved, "desired_goal": self.goal.copy()}
 
-    def _info(self, obs) -> dict:
+    def _info(self, obs, at_goal: bool | None = None) -> dict:
         on_palm = self._block_on_palm(obs["achieved_goal"][:3])
-        success = bool(self.goal_spec.success(obs["achieved_goal"], obs["desired_goal"]))
-        return {"is_success": success and on_palm, "block_on_palm": on_palm}
+        if at_goal is None:
+            at_goal = bool(self.goal_spec.success(obs["achieved_goal"], obs["desired_goal"]))
+        return {"is_success": at_goal and on_palm, "block_on_palm": on_palm}
 
 
 def _quat_option(q, name: str) -> np.ndarray:

@@ -20,24 +20,27 @@ from shadowhand_env.urdf import URDF_PATH
 
 
 class _QuietStdout:
-    """Silence fd 1 for a moment: pybullet's C code prints a 'pybullet build time' banner to stdout (on
-    import and on the first connect), which would otherwise land in every command's output."""
+    """Silence fds 1 and 2 for a moment: pybullet's C code prints a 'pybullet build time' banner (on
+    import, on connect, in the renderer), which would otherwise land in every command's output."""
 
     def __enter__(self) -> None:
         sys.stdout.flush()
-        self._saved = os.dup(1)
+        sys.stderr.flush()
+        self._saved = [os.dup(1), os.dup(2)]
         self._null = open(os.devnull, "w")  # noqa: SIM115 - closed in __exit__
         os.dup2(self._null.fileno(), 1)
+        os.dup2(self._null.fileno(), 2)
 
     def __exit__(self, *exc) -> None:
-        try:  # the banner may sit in C's stdio buffer: flush it into /dev/null before fd 1 returns
+        try:  # the banner may sit in C's stdio buffer: flush it into /dev/null before the fds return
             import ctypes
 
             ctypes.CDLL(None).fflush(None)
         except (OSError, AttributeError):
             pass
-        os.dup2(self._saved, 1)
-        os.close(self._saved)
+        for fd, saved in zip((1, 2), self._saved, strict=True):
+            os.dup2(saved, fd)
+            os.close(saved)
         self._null.close()
 
 
@@ -201,6 +204,13 @@ class HandPhysics:
         pos, orn = pb.getBasePositionAndOrientation(self.block, physicsClientId=self.client)
         lin, ang = pb.getBaseVelocity(self.block, physicsClientId=self.client)
         return np.array(pos), from_pybullet(np.array(orn)), np.array(lin), np.array(ang)
+
+    def in_palm_frame(self, point) -> np.ndarray:
+        """A world point in the palm link's frame (pybullet's own transform maths: this runs every step)."""
+        s = pb.getLinkState(self.hand, self.link_ids["palm"], computeForwardKinematics=True,
+                            physicsClientId=self.client)  # fmt: skip
+        inv_pos, inv_orn = pb.invertTransform(s[4], s[5])
+        return np.array(pb.multiplyTransforms(inv_pos, inv_orn, list(map(float, point)), (0, 0, 0, 1))[0])
 
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
         s = pb.getLinkState(self.hand, self.link_ids["palm"], computeForwardKinematics=True,

@@ -65,8 +65,12 @@ def from_axis_angle(axis, angle) -> np.ndarray:
 
 
 def angle_between(a, b) -> np.ndarray:
-    """Rotation angle (radians, in [0, pi]) of a ⊗ conj(b): 2 acos(|w|)."""
-    w = multiply(normalize(a), conjugate(normalize(b)))[..., 0]
+    """Rotation angle (radians, in [0, pi]) of a ⊗ conj(b): 2 acos(|w|).
+
+    For unit quaternions the w of a ⊗ conj(b) is the dot product a·b, so no full product is formed
+    (this runs in every env step and on every HER-relabelled batch)."""
+    a, b = _as(a), _as(b)
+    w = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
     return 2.0 * np.arccos(np.clip(np.abs(w), 0.0, 1.0))
 
 
