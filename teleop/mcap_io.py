@@ -32,6 +32,7 @@ from typing import Any
 
 import mcap.writer
 import numpy as np
+import orjson
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -215,9 +216,10 @@ def _as_list(x) -> list:
     return np.asarray(x, dtype=np.float64).reshape(-1).tolist()
 
 
-# Full-precision floats compress poorly; zstd level 19 stores an episode in ~17% less space than mcap's
-# default level 3 (a 200-episode demo set: ~17 MB instead of ~21 MB) for ~50 ms more per episode.
-ZSTD_LEVEL = 19
+# Full-precision floats compress poorly; zstd level 15 stores an episode in ~17% less space than mcap's
+# default level 3 (~87 kB of messages instead of ~105 kB) for ~30 ms more per episode; levels 17-19 are no
+# smaller here and twice as slow. (The shipped set was written at 19: same messages, same size.)
+ZSTD_LEVEL = 15
 
 
 class _LeveledZstd:
@@ -564,10 +566,13 @@ def scan(path: str | os.PathLike) -> RawDemo:
 
 
 def _decode(messages: list[bytes], topic: str) -> list[dict]:
-    loads = json.loads
+    """JSON messages -> dicts. orjson parses the full-precision floats ~2.5x faster than the standard
+    library (reading is JSON-bound: `sagail analyze` over 1,000 episodes), to the same float values; the
+    writer keeps the standard library's encoder, so the files' bytes do not depend on it."""
+    loads = orjson.loads
     try:
         return [loads(m) for m in messages]
-    except ValueError as exc:
+    except orjson.JSONDecodeError as exc:
         raise DemoFileError(f"{topic}: message is not JSON ({exc})") from None
 
 
