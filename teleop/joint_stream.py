@@ -35,7 +35,7 @@ import numpy as np
 
 from shadowhand_env.joints import ACTUATOR_NAMES, JOINT_NAMES, N_JOINTS, actuators_to_joints
 from teleop.frames import JointFrame
-from teleop.sources.base import SourceError
+from teleop.sources.base import SourceError, read_text_file
 
 QUAT_KEYS = ("initial_quat", "goal_quat")
 GOAL_COLUMNS = ("seed",) + tuple(f"{k}_{c}" for k in QUAT_KEYS for c in "wxyz")
@@ -193,12 +193,7 @@ def _to_joints(values: np.ndarray, n_in_file: int) -> np.ndarray:
 def read_joint_stream(path) -> JointStream:
     """Read a `.csv` or `.jsonl` joint stream (see the module docstring); SourceError on bad input."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SourceError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SourceError(f"{path}: cannot read ({exc})") from None
+    text = read_text_file(path)
     first = text.lstrip()[:1]
     if path.suffix.lower() in (".jsonl", ".ndjson", ".json") or first == "{":
         stream = _read_jsonl(path, text)

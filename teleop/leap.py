@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from teleop.frames import Digit, Hand, HandFrame
-from teleop.sources.base import SourceError
+from teleop.sources.base import SourceError, read_text_file
 
 KNOWN_FORMATS = (0.1, 1, 2)
 PROTOCOL_VERSION = 6
@@ -318,13 +318,7 @@ def frame_rate(timestamps_us) -> float:
 def read_text(path: str | Path) -> str:
     """The file's JSON text, lz-string-decoded when it is base64 (a base64 text never starts with '{')."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SourceError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SourceError(f"{path}: cannot read ({exc})") from None
-    stripped = text.strip()
+    stripped = read_text_file(path).strip()
     if not stripped:
         raise SourceError(f"{path}: empty file")
     if stripped[0] in "{[":

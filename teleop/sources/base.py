@@ -53,6 +53,19 @@ class Source(ABC):
         self.close()
 
 
+def read_text_file(path) -> str:
+    """A source file's text; a missing or unreadable file is a one-line SourceError naming it."""
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SourceError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SourceError(f"{path}: cannot read ({exc})") from None
+
+
 def register(cls: type[Source]) -> type[Source]:
     """Class decorator: make a source available under `cls.name`."""
     if not cls.name:
