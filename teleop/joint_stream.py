@@ -67,7 +67,8 @@ def _r(x) -> str:
     return repr(x)
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write `text` to a temporary file beside `path`, fsync, rename: `path` is never half-written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
     try:
@@ -115,7 +116,7 @@ def write_joint_stream(path, frames, episodes: list[dict] | None = None) -> Path
         text = _jsonl_text(frames, eps)
     else:
         raise ValueError(f"{path}: joint-stream files end in .csv or .jsonl, not {suffix or 'nothing'!r}")
-    _atomic_write(path, text)
+    write_text_atomic(path, text)
     return path
 
 

@@ -539,7 +539,7 @@ def write_playback(
     when `compress`), written atomically. For fixtures and synthetic sessions the browser player can show."""
     from lzstring import LZString
 
-    from teleop.joint_stream import _atomic_write
+    from teleop.joint_stream import write_text_atomic
 
     if format_version not in KNOWN_FORMATS:
         raise ValueError(f"format_version must be one of {KNOWN_FORMATS}")
@@ -560,16 +560,16 @@ def write_playback(
     if compress:
         text = LZString.compressToBase64(text)
     path = Path(path)
-    _atomic_write(path, text)
+    write_text_atomic(path, text)
     return path
 
 
 def write_stream(path, frames, decimals: int | None = None) -> Path:
     """HandFrames -> a WebSocket capture (the `{"version": 6}` header, then a frame a line), atomically."""
-    from teleop.joint_stream import _atomic_write
+    from teleop.joint_stream import write_text_atomic
 
     lines = [json.dumps({"version": PROTOCOL_VERSION})]
     lines += [json.dumps(frame_to_dict(f, decimals), separators=(",", ":")) for f in frames]
     path = Path(path)
-    _atomic_write(path, "\n".join(lines) + "\n")
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path

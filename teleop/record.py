@@ -156,13 +156,9 @@ def _episode_number(path: Path) -> int | None:
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=False)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    from teleop.joint_stream import write_text_atomic
+
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
 # ------------------------------------------------------------------------------------------ the feed
@@ -479,7 +475,8 @@ def record(config: RecordConfig) -> RecordResult:
         source.close()
         env.close()
         raise
-    for stale in out.glob("episode_*.partial"):  # writes a killed run never finished (not a live stream)
+    # writes a killed run never finished: episode files and session.json's temporary (not a live stream's)
+    for stale in [*out.glob("episode_*.partial"), *out.glob(".session.json.*.partial")]:
         stale.unlink()
     run_info = {"started": utc_now(), "resumed": bool(cfg.resume), "attempted": 0, "kept": 0}
     session["runs"].append(run_info)
