@@ -148,3 +148,14 @@ class DDPG:
             getattr(self, name).load_state_dict(state[name])
         self.o_norm.load_state_dict(state["o_norm"])
         self.g_norm.load_state_dict(state["g_norm"])
+
+    def policy_state_dict(self) -> dict:
+        """What acting and evaluating need (no targets, no optimisers): a per-epoch snapshot is ~1/5 the size."""
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "o_norm": self.o_norm.state_dict(), "g_norm": self.g_norm.state_dict()}  # fmt: skip
+
+    def load_policy_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.o_norm.load_state_dict(state["o_norm"])
+        self.g_norm.load_state_dict(state["g_norm"])

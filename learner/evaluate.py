@@ -8,6 +8,8 @@ imported only when asked for, so evaluation works without the MCAP side.
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,35 +37,72 @@ def _writer():
 
 
 def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None, seed: int = 12345,
-                 only_successful: bool = False, num_envs: int | None = None) -> EvalResult:  # fmt: skip
-    cfg, info, agent = build_policy(run_dir)
+                 only_successful: bool = False, num_envs: int | None = None, epoch: int | None = None,
+                 keep: int | None = None) -> EvalResult:  # fmt: skip
+    """Run the policy (the latest, or the snapshot after `epoch`) on `episodes` episodes. With `keep`, stop
+    once that many episodes have been recorded (a demo set of a fixed size from a policy that succeeds
+    only sometimes); `episodes` is then the most that are attempted. A recorded set gets a session.json
+    with the recorder's keys (every attempt, its goal distance, kept or why not), so `sagail analyze`
+    reports its kept rate as it does for human sets."""
+    if keep is not None and (record is None or keep < 1):
+        raise ValueError("keep needs record and must be at least 1")
+    cfg, info, agent = build_policy(run_dir, epoch)
     write_episode = _writer() if record is not None else None
     n_envs = max(1, min(episodes, num_envs or cfg.num_envs))
     envs = [make_env(cfg.env_id) for _ in range(n_envs)]
     rng = np.random.default_rng(seed)
-    successes, returns, recorded = [], [], []
+    successes, returns, recorded, attempts = [], [], [], []
+    source = f"policy:{cfg.algo}:{Path(run_dir).name}" + (f":epoch-{epoch}" if epoch is not None else "")
     out = Path(record) if record is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     try:
         left, k = episodes, 0
-        while left > 0:
+        while left > 0 and (keep is None or len(recorded) < keep):
             batch_envs = envs[: min(left, n_envs)]
             seeds = rng.integers(0, 2**31 - 1, len(batch_envs))
             batch = rollout_episodes(batch_envs, info.horizon, lambda o, ag, g: agent.act(o, g), seeds,
                                      info.family.success)  # fmt: skip
             successes.append(batch.successes[:, -1])
             returns.append(batch.returns)
+            dist = info.family.distance(batch.ag[:, 0], batch.g[:, 0])
             for i in range(batch.n):
-                if write_episode is not None and (batch.successes[i, -1] or not only_successful):
-                    ep = batch.to_episode(i, cfg.env_id, int(seeds[i]), f"policy:{cfg.algo}", f"{k:06d}")
-                    path = out / f"episode_{k:06d}.mcap"
-                    write_episode(path, ep)
+                ok = bool(batch.successes[i, -1])
+                take = write_episode is not None and (ok or not only_successful)
+                take = take and (keep is None or len(recorded) < keep)
+                path = out / f"episode_{k:06d}.mcap" if take else None
+                if take:
+                    write_episode(path, batch.to_episode(i, cfg.env_id, int(seeds[i]), source, f"{k:06d}"))
                     recorded.append(path)
+                attempts.append({
+                    "attempt": k, "seed": int(seeds[i]), "length": info.horizon, "kept": take,
+                    "reason": None if take else ("not successful at the last step" if not ok else "enough kept"),
+                    "file": path.name if take else None, "success_steps": int(batch.successes[i].sum()),
+                    "episode_return": float(batch.returns[i]), "goal_distance": float(dist[i]),
+                })  # fmt: skip
                 k += 1
             left -= len(batch_envs)
     finally:
         for env in envs:
             env.close()
-    return EvalResult(episodes, float(np.mean(np.concatenate(successes))),
+    if out is not None:
+        _write_session(out, attempts, source, cfg.env_id, seed, episodes)
+    return EvalResult(k, float(np.mean(np.concatenate(successes))),
                       float(np.mean(np.concatenate(returns))), recorded)  # fmt: skip
+
+
+def _write_session(out: Path, attempts: list[dict], source: str, env_id: str, seed: int, requested: int) -> None:
+    reasons: dict[str, int] = {}
+    for a in attempts:
+        if a["reason"]:
+            reasons[a["reason"]] = reasons.get(a["reason"], 0) + 1
+    kept = sum(a["kept"] for a in attempts)
+    session = {
+        "format": "goal-sagail-session/1", "settings": {"source": source, "env_id": env_id, "seed": seed},
+        "episodes_requested": requested, "attempted": len(attempts), "kept": kept,
+        "rejected": len(attempts) - kept, "rejection_reasons": reasons, "status": "complete",
+        "episodes": attempts,
+    }  # fmt: skip
+    tmp = out / "session.json.partial"
+    tmp.write_text(json.dumps(session, indent=1) + "\n")
+    os.replace(tmp, out / "session.json")

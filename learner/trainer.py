@@ -45,16 +45,21 @@ from learner.schedules import Schedule
 from learner.selection import Route, select_for_expert
 
 CHECKPOINT = "checkpoint.pt"
+SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
 METRICS = "metrics.csv"
 FORMAT = "goal-sagail-checkpoint/1"
 ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
+PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
 COLUMNS = [
     "epoch", "env_steps", "success_rate", "mean_return", "train_success_rate", "gail_weight",
     "expert_batch_fraction", "expert_buffer_episodes", "agent_buffer_episodes", *ROUTE_COLUMNS,
     "critic_loss", "actor_loss", "q_mean", "bc_loss", "q_filter_pass", "disc_loss", "disc_expert_acc",
-    "disc_agent_acc", "wall_time_s", "epoch_time_s",
+    "disc_agent_acc", "wall_time_s", "epoch_time_s", *PHASE_COLUMNS,
 ]  # fmt: skip
-TIME_COLUMNS = ("wall_time_s", "epoch_time_s")
+TIME_COLUMNS = ("wall_time_s", "epoch_time_s", *PHASE_COLUMNS)
+"""Wall-clock columns: machine-dependent, so left out of determinism checks. The phase columns say where an
+epoch's time went: collecting episodes (env steps and policy inference), routing/storing/normalisers,
+discriminator updates, policy updates (HER sampling, GAIL reward, DDPG step) and the evaluation."""
 _STAT_COLUMNS = {
     "critic_loss": "train/critic_loss", "actor_loss": "train/actor_loss", "q_mean": "train/q_mean",
     "bc_loss": "train/bc_loss", "q_filter_pass": "train/q_filter_pass", "disc_loss": "disc/loss",
@@ -275,36 +280,42 @@ class Trainer:
         routes = np.zeros(len(Route), np.int64)
         stats: dict[str, list[float]] = {}
         train_success, used_fractions = [], []
+        clock = _PhaseClock()
         for cycle in range(cfg.n_cycles):
             # 1. collect episodes_per_cycle episodes with the exploring policy
-            batch = self._collect(cfg.episodes_per_cycle, explore=True)
+            with clock("time_collect_s"):
+                batch = self._collect(cfg.episodes_per_cycle, explore=True)
             self.env_steps += batch.n * self.info.horizon
             train_success.append(batch.successes[:, -1])
-            # 2. route each episode to R_E or R_B
-            to_expert = self._route(batch, routes)
-            self._store(batch, to_expert)
-            # 3. normalisers from HER samples of the new episodes
-            self._update_normalizers(batch, batch.n * self.info.horizon)
+            with clock("time_store_s"):
+                # 2. route each episode to R_E or R_B
+                to_expert = self._route(batch, routes)
+                self._store(batch, to_expert)
+                # 3. normalisers from HER samples of the new episodes
+                self._update_normalizers(batch, batch.n * self.info.horizon)
             # 4. discriminator: R_E (expert) vs R_B (agent) transitions, both HER-relabelled
             if self.gail and len(self.R_B) and len(self.R_E):
-                for _ in range(cfg.disc_batches):
-                    half = max(1, cfg.disc_batch_size // 2)
-                    expert = sample_her(self.R_E, half, self.rng, self.family.reward, self.p_future)
-                    agent = sample_her(self.R_B, half, self.rng, self.family.reward, self.p_future)
-                    _push(stats, self.disc.update(expert, agent, self.agent.o_norm, self.agent.g_norm))
+                with clock("time_disc_s"):
+                    for _ in range(cfg.disc_batches):
+                        half = max(1, cfg.disc_batch_size // 2)
+                        expert = sample_her(self.R_E, half, self.rng, self.family.reward, self.p_future)
+                        agent = sample_her(self.R_B, half, self.rng, self.family.reward, self.p_future)
+                        _push(stats, self.disc.update(expert, agent, self.agent.o_norm, self.agent.g_norm))
             # 5. policy updates with HER on R_B u R_E
             frac_eff = self._expert_fraction(fraction)
             used_fractions.append(frac_eff)
-            for _ in range(cfg.n_batches):
-                _push(stats, self._policy_update(delta, frac_eff))
-                if cfg.target_update == "batch":
+            with clock("time_policy_s"):
+                for _ in range(cfg.n_batches):
+                    _push(stats, self._policy_update(delta, frac_eff))
+                    if cfg.target_update == "batch":
+                        self.agent.update_targets()
+                # 6. target networks
+                if cfg.target_update == "cycle":
                     self.agent.update_targets()
-            # 6. target networks
-            if cfg.target_update == "cycle":
-                self.agent.update_targets()
             self._progress(cycle, session_start, session_epochs)
         # 7. evaluate the deterministic policy
-        success, mean_return = self.evaluate(cfg.n_test_episodes)
+        with clock("time_eval_s"):
+            success, mean_return = self.evaluate(cfg.n_test_episodes)
         self.last_success = success
         row = {
             "epoch": epoch + 1, "env_steps": self.env_steps, "success_rate": success,
@@ -316,6 +327,7 @@ class Trainer:
         row.update({col: int(c) for col, c in zip(ROUTE_COLUMNS, routes, strict=True)})
         for col, key in _STAT_COLUMNS.items():
             row[col] = float(np.mean(stats[key])) if key in stats else ""
+        row.update({col: round(clock.seconds.get(col, 0.0), 3) for col in PHASE_COLUMNS})
         return row
 
     def _collect(self, n_episodes: int, explore: bool) -> EpisodeBatch:
@@ -399,6 +411,13 @@ class Trainer:
         tmp = self.run_dir / (CHECKPOINT + ".partial")
         torch.save(_to_torch(state), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
         os.replace(tmp, self.run_dir / CHECKPOINT)
+        snap_dir = self.run_dir / SNAPSHOTS
+        snap_dir.mkdir(exist_ok=True)
+        snap = {"format": FORMAT, "config": self.cfg.to_dict(), "epoch": self.epoch,
+                "success_rate": self.last_success, "agent": self.agent.policy_state_dict()}  # fmt: skip
+        snap_path = snap_dir / f"epoch-{self.epoch:04d}.pt"
+        torch.save(_to_torch(snap), snap_path.with_name(snap_path.name + ".partial"))
+        os.replace(snap_path.with_name(snap_path.name + ".partial"), snap_path)
         _atomic_write(self.run_dir / METRICS, _metrics_csv(self.metrics).encode())
         try:
             plot_learning_curve(self.metrics, self.run_dir / "learning_curve.png", self.cfg.algo)
@@ -445,6 +464,24 @@ class Trainer:
             f"R_E {row['expert_buffer_episodes']} ({row['wall_time_s']:.0f}s)",
             file=sys.stderr,
         )
+
+
+class _PhaseClock:
+    """Accumulates wall time per named phase: `with clock("time_policy_s"): ...`."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self._name, self._t0 = "", 0.0
+
+    def __call__(self, name: str) -> _PhaseClock:
+        self._name = name
+        return self
+
+    def __enter__(self) -> None:
+        self._t0 = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        self.seconds[self._name] = self.seconds.get(self._name, 0.0) + time.perf_counter() - self._t0
 
 
 def expert_fraction(scheduled: float, start: float, floor: str, n_expert: int, n_agent: int) -> float:
@@ -522,9 +559,24 @@ def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
     os.replace(tmp, path)
 
 
-def build_policy(run_dir) -> tuple[TrainConfig, EnvInfo, DDPG]:
-    """The trained agent of a run folder (for `sagail evaluate` and demo generation)."""
-    state = read_checkpoint(Path(run_dir))
+def read_snapshot(run_dir, epoch: int) -> dict:
+    path = Path(run_dir) / SNAPSHOTS / f"epoch-{epoch:04d}.pt"
+    if not path.exists():
+        have = sorted(p.stem.removeprefix("epoch-") for p in (Path(run_dir) / SNAPSHOTS).glob("epoch-*.pt"))
+        raise CheckpointError(f"no policy snapshot for epoch {epoch} in {run_dir} (have: {', '.join(have) or 'none'})")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{path} is unreadable ({type(exc).__name__})") from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a {FORMAT} policy snapshot")
+    return state
+
+
+def build_policy(run_dir, epoch: int | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
+    """The trained agent of a run folder (for `sagail evaluate` and demo generation): the latest one, or the
+    policy saved after `epoch` (1-based, as in metrics.csv)."""
+    state = read_checkpoint(Path(run_dir)) if epoch is None else read_snapshot(run_dir, epoch)
     cfg = TrainConfig.from_dict(state["config"])
     env = make_env(cfg.env_id)
     try:
@@ -533,5 +585,8 @@ def build_policy(run_dir) -> tuple[TrainConfig, EnvInfo, DDPG]:
         env.close()
     params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip)
     agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
-    agent.load_state_dict(state["agent"])
+    if epoch is None:
+        agent.load_state_dict(state["agent"])
+    else:
+        agent.load_policy_state_dict(state["agent"])
     return cfg, info, agent

@@ -11,6 +11,8 @@ import pytest
 from shadowhand_env.rotations import from_axis_angle
 from teleop.analyze import (
     GOAL_DISTANCE_BIN_EDGES,
+    POSITION,
+    POSITION_BIN_EDGES,
     analyze,
     analyze_episodes,
     format_report,
@@ -208,3 +210,128 @@ def test_non_mcap_file_is_a_one_line_error(tmp_path, capsys):
 def test_missing_folder_is_a_one_line_error(tmp_path, capsys):
     assert main(["analyze", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
     assert "no such file or folder" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------ position goals (Fetch)
+
+POS_WIDTHS = np.diff(POSITION_BIN_EDGES)
+FETCH_GOAL = np.array([1.3, 0.75, 0.42])
+
+# d (m, inside a bin), success pattern -> known numbers
+POS_SET = [
+    (0.010, [0, 1, 1, 0, 1, 1, 1, 0, 0, 0]),  # bin 0 (0-2.5 cm); at goal 5/10, longest 3, first 1
+    (0.030, [0] * 10),  # bin 1 (2.5-5 cm); never
+    (0.040, [1] * 5),  # bin 1; 5/5, longest 5, first 0
+    (0.130, [0, 0, 0, 1]),  # bin 5 (12.5-15 cm); 1/4, longest 1, first 3
+    (0.500, [1, 1, 0, 0]),  # beyond 30 cm: counted in bin 11; 2/4, longest 2, first 0
+]
+POS_COUNTS = [1, 2, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1]
+
+
+def crafted_position(d: float, successes, direction=(0.6, 0.8, 0.0)) -> Episode:
+    """A FetchPush-like episode whose object starts `d` m from its 3-d goal, with the given successes."""
+    s = np.asarray(successes, dtype=bool)
+    T = len(s)
+    ag = np.tile(FETCH_GOAL + d * np.asarray(direction), (T + 1, 1))
+    obs = np.zeros((T + 1, 25))
+    obs[:, 3:6] = ag
+    return Episode(
+        observations=obs,
+        achieved_goals=ag,
+        desired_goals=np.tile(FETCH_GOAL, (T, 1)),
+        actions=np.zeros((T, 4)),
+        rewards=s.astype(float) - 1.0,
+        successes=s,
+        metadata={"env_id": "FetchPush-v4", "seed": 0},
+    )
+
+
+def write_position_set(folder, spec, start=0):
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, (d, s) in enumerate(spec, start):
+        write_episode(folder / f"episode_{i:04d}.mcap", crafted_position(d, s), {"created": "2025-01-01T00:00:00Z"})
+    return folder
+
+
+def test_position_goals_land_in_their_bins_and_hold_numbers_are_exact():
+    a = analyze_episodes([crafted_position(d, s) for d, s in POS_SET], name="fetch")
+    assert a.family is POSITION
+    np.testing.assert_allclose(a.goal_distance, [d for d, _ in POS_SET], atol=1e-12)  # true value, unclipped
+    assert len(POSITION_BIN_EDGES) == 13 and POSITION_BIN_EDGES[-1] == pytest.approx(0.30)
+    np.testing.assert_allclose(POS_WIDTHS, 0.025)
+    dens = goal_distance_density(a.goal_distance, POSITION_BIN_EDGES)
+    np.testing.assert_allclose(dens, np.array(POS_COUNTS) / (5 * POS_WIDTHS), rtol=1e-13)
+    assert np.sum(dens * POS_WIDTHS) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(a.time_at_goal_fraction, [0.5, 0.0, 1.0, 0.25, 0.5])
+    assert a.longest_hold.tolist() == [3, 0, 5, 1, 2]
+    assert a.first_success_step.tolist() == [1, -1, 0, 3, 0]
+    assert a.length.tolist() == [10, 10, 5, 4, 4]
+
+
+def test_position_cli_writes_summary_and_png(tmp_path, capsys):
+    folder = write_position_set(tmp_path / "fetch-push", POS_SET)
+    out = tmp_path / "out"
+    assert main(["analyze", str(folder), "--out", str(out), "--per-episode"]) == 0
+    text = capsys.readouterr().out
+    assert "goal distance [cm]" in text and "(density, 1/m)" in text and "27.5 - 30.0+" in text
+    assert "d [cm]" in text and "50.000" in text  # per-episode rows: the true distance, in cm
+    assert (out / "distribution.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["goal_family"] == "position" and summary["distance_unit"] == "m"
+    assert summary["sets"][0]["goal_family"] == "position"
+    assert summary["goal_distance_bin_edges"] == pytest.approx(POSITION_BIN_EDGES.tolist())
+    assert summary["goal_distance_counts"] == POS_COUNTS
+    assert sum(np.multiply(summary["goal_distance_density"], POS_WIDTHS)) == pytest.approx(1.0)
+    assert summary["mean_time_at_goal_fraction"] == pytest.approx(2.25 / 5)
+    assert summary["mean_longest_hold"] == pytest.approx(11 / 5)
+    assert summary["mean_first_success_step"] == pytest.approx(4 / 4)  # over the 4 that reached it
+    assert summary["reached_fraction"] == pytest.approx(0.8)
+    rows = summary["sets"][0]["episode_stats"]
+    assert [r["goal_distance"] for r in rows] == pytest.approx([d for d, _ in POS_SET])
+
+
+def test_position_session_kept_rate_per_bin(tmp_path):
+    folder = write_position_set(tmp_path / "rec", POS_SET[:2])
+    attempts = [
+        {"kept": True, "file": "episode_0000.mcap"},  # 1 cm: bin 0 (from the file)
+        {"kept": True, "file": "episode_0001.mcap"},  # 3 cm: bin 1
+        {"kept": False, "file": None, "goal_distance": 0.02},  # bin 0
+        {"kept": False, "file": None, "goal_distance": 0.9},  # clipped: bin 11
+    ]
+    (folder / "session.json").write_text(json.dumps({"attempted": 4, "kept": 2, "episodes": attempts}))
+    summary = analyze([folder], tmp_path / "out", plot=False)
+    s = summary["session"]
+    assert s["attempted_per_bin"] == [2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1]
+    assert s["kept_per_bin"] == [1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    assert s["kept_rate_per_bin"][0] == 0.5 and s["kept_rate_per_bin"][11] == 0.0
+    assert "  0.0 - 2.5 cm: kept 1/2 (50%)" in format_report(summary)
+
+
+def test_rotation_summary_names_its_family(tmp_path):
+    summary = analyze([write_set(tmp_path / "human", SET_A)], tmp_path / "out", plot=False)
+    assert (summary["goal_family"], summary["distance_unit"]) == ("rotation", "rad")
+
+
+def test_mixed_goal_dimensions_are_a_one_line_error(tmp_path, capsys):
+    folder = write_set(tmp_path / "mixed", SET_A[:2])  # episode_0000, episode_0001: 7-d
+    write_position_set(folder, POS_SET[:1], start=2)  # episode_0002: 3-d
+    assert main(["analyze", str(folder), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("sagail analyze: error:") and "episode_0002.mcap" in err[-1]
+    assert "3-d position goals in a set of 7-d rotation goals" in err[-1]
+    assert not (tmp_path / "o" / "summary.json").exists()
+    # another goal size: named too
+    ep = crafted_position(0.01, [1, 0])
+    odd = Episode(ep.observations, np.zeros((3, 5)), np.zeros((2, 5)), ep.actions, ep.rewards, ep.successes)
+    with pytest.raises(ValueError, match=r"odd\[1\]: 5-d achieved / 5-d desired goals"):
+        analyze_episodes([ep, odd], name="odd")
+
+
+def test_sets_of_different_families_are_refused(tmp_path, capsys):
+    rot = write_set(tmp_path / "hand", SET_A)
+    pos = write_position_set(tmp_path / "fetch", POS_SET)
+    assert main(["analyze", str(rot), str(pos), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("sagail analyze: error: sets of different goal families are not comparable")
+    assert str(rot) in err[-1] and str(pos) in err[-1]
+    assert not (tmp_path / "o" / "summary.json").exists()

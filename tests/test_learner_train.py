@@ -14,7 +14,7 @@ import torch
 from learner.config import AUTHORS_OPTIONS, PRESETS, make_config, parse_override
 from learner.demos import generate_demos, validate_demos
 from learner.toy_env import scripted_expert
-from learner.trainer import TIME_COLUMNS, CheckpointError, Trainer, train
+from learner.trainer import PHASE_COLUMNS, TIME_COLUMNS, CheckpointError, Trainer, train
 from teleop.cli import main
 
 torch.set_num_threads(1)
@@ -39,7 +39,8 @@ def test_run_folder_contract(tmp_path, demos):
     res = train(_cfg(tmp_path, "run", algo="goal-sagail"), demos=demos)
     run = tmp_path / "run"
     files = {p.name for p in run.iterdir()}
-    assert files == {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png"}
+    assert files == {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png", "policies"}
+    assert sorted(p.name for p in (run / "policies").iterdir()) == ["epoch-0001.pt", "epoch-0002.pt"]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["algo"] == "goal-sagail" and cfg["anneal_epochs"] == 2 and cfg["extra"]["n_demos"] == 4
     rows = list(csv.DictReader(open(run / "metrics.csv")))
@@ -62,6 +63,35 @@ def test_run_folder_contract(tmp_path, demos):
     routed = sum(int(rows[0][f"route_{n}"]) for n in ("new_goal", "better", "not_better", "failed"))
     assert routed == 4  # every collected episode's routing is counted
     assert int(rows[0]["expert_buffer_episodes"]) >= 4
+    for row in rows:  # where the epoch's time went: the phases are parts of it
+        phases = [float(row[c]) for c in PHASE_COLUMNS]
+        assert all(t >= 0 for t in phases) and float(row["time_disc_s"]) > 0  # a GAIL run trains D
+        assert sum(phases) <= float(row["epoch_time_s"]) + 1e-3
+
+
+def test_policy_snapshots_and_expert_demos_from_an_epoch(tmp_path, demos):
+    """An expert is taken at the epoch whose success is middling: the snapshot after epoch 1 acts as the
+    policy did then, and `evaluate --epoch 1 --record --keep N` stops at N kept, with a session.json."""
+    from learner.evaluate import evaluate_run
+    from learner.trainer import build_policy
+
+    train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=1))
+    _, info, then = build_policy(tmp_path / "run")
+    rng = np.random.default_rng(0)
+    o, g = rng.standard_normal((5, info.obs_dim)), rng.standard_normal((5, info.goal_dim))
+    train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=2), resume=True)
+    first, latest = build_policy(tmp_path / "run", epoch=1)[2], build_policy(tmp_path / "run")[2]
+    assert np.array_equal(first.act(o, g), then.act(o, g))  # the policy as it was after epoch 1
+    assert not np.allclose(first.act(o, g), latest.act(o, g))
+    with pytest.raises(CheckpointError, match="no policy snapshot for epoch 7"):
+        build_policy(tmp_path / "run", epoch=7)
+    res = evaluate_run(tmp_path / "run", episodes=40, record=tmp_path / "set", epoch=1, keep=2)
+    assert len(res.recorded) == 2 and res.episodes <= 40
+    session = json.loads((tmp_path / "set" / "session.json").read_text())
+    assert session["kept"] == 2 and session["attempted"] == res.episodes == len(session["episodes"])
+    assert all("goal_distance" in a for a in session["episodes"])
+    again = evaluate_run(tmp_path / "run", episodes=40, record=tmp_path / "set2", epoch=1, keep=2)
+    assert again.success_rate == res.success_rate and again.episodes == res.episodes  # seeded
 
 
 def test_same_seed_gives_identical_metrics(tmp_path, demos):

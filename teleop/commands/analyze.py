@@ -7,7 +7,12 @@ import time
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("dirs", nargs="+", metavar="DIR", help="demo folders (episode_*.mcap), one set each")
+    p.add_argument(
+        "dirs",
+        nargs="+",
+        metavar="DIR",
+        help="demo folders (episode_*.mcap), one set each; all of 7-d rotation or all of 3-d position goals",
+    )
     p.add_argument(
         "--out", default="analysis", metavar="DIR", help="summary.json, distribution.png (default ./analysis)"
     )
