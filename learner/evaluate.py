@@ -38,12 +38,13 @@ def _writer():
 
 def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None, seed: int = 12345,
                  only_successful: bool = False, num_envs: int | None = None, epoch: int | None = None,
-                 keep: int | None = None) -> EvalResult:  # fmt: skip
+                 keep: int | None = None, created: str | None = None) -> EvalResult:  # fmt: skip
     """Run the policy (the latest, or the snapshot after `epoch`) on `episodes` episodes. With `keep`, stop
     once that many episodes have been recorded (a demo set of a fixed size from a policy that succeeds
     only sometimes); `episodes` is then the most that are attempted. A recorded set gets a session.json
     with the recorder's keys (every attempt, its goal distance, kept or why not), so `sagail analyze`
-    reports its kept rate as it does for human sets."""
+    reports its kept rate as it does for human sets. `created` fixes the files' time stamp (byte-equal
+    sets from equal runs)."""
     if keep is not None and (record is None or keep < 1):
         raise ValueError("keep needs record and must be at least 1")
     cfg, info, agent = build_policy(run_dir, epoch)
@@ -63,20 +64,21 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
             seeds = rng.integers(0, 2**31 - 1, len(batch_envs))
             batch = rollout_episodes(batch_envs, info.horizon, lambda o, ag, g: agent.act(o, g), seeds,
                                      info.family.success)  # fmt: skip
-            successes.append(batch.successes[:, -1])
-            returns.append(batch.returns)
             dist = info.family.distance(batch.ag[:, 0], batch.g[:, 0])
             for i in range(batch.n):
+                if keep is not None and len(recorded) >= keep:
+                    break  # episodes run past a full set are not part of it (nor of its kept rate)
                 ok = bool(batch.successes[i, -1])
+                successes.append(ok)
+                returns.append(float(batch.returns[i]))
                 take = write_episode is not None and (ok or not only_successful)
-                take = take and (keep is None or len(recorded) < keep)
                 path = out / f"episode_{k:06d}.mcap" if take else None
                 if take:
-                    write_episode(path, batch.to_episode(i, cfg.env_id, int(seeds[i]), source, f"{k:06d}"))
+                    write_episode(path, batch.to_episode(i, cfg.env_id, int(seeds[i]), source, f"{k:06d}", created))
                     recorded.append(path)
                 attempts.append({
                     "attempt": k, "seed": int(seeds[i]), "length": info.horizon, "kept": take,
-                    "reason": None if take else ("not successful at the last step" if not ok else "enough kept"),
+                    "reason": None if take else "not successful at the last step",
                     "file": path.name if take else None, "success_steps": int(batch.successes[i].sum()),
                     "episode_return": float(batch.returns[i]), "goal_distance": float(dist[i]),
                 })  # fmt: skip
@@ -87,8 +89,7 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
             env.close()
     if out is not None:
         _write_session(out, attempts, source, cfg.env_id, seed, episodes)
-    return EvalResult(k, float(np.mean(np.concatenate(successes))),
-                      float(np.mean(np.concatenate(returns))), recorded)  # fmt: skip
+    return EvalResult(k, float(np.mean(successes)), float(np.mean(returns)), recorded)
 
 
 def _write_session(out: Path, attempts: list[dict], source: str, env_id: str, seed: int, requested: int) -> None:

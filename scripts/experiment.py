@@ -4,6 +4,11 @@ Runs are resumable: re-running the script continues every unfinished run from it
 does not fit one working session goes on in the next). Two runs go side by side, one torch thread each.
 
     python scripts/experiment.py --epochs 10 --seeds 0 1 2 [--out runs/experiment] [--jobs 2]
+
+The same script runs the Gymnasium-Robotics comparison (docs/results.md, "Gymnasium-Robotics"), e.g.
+
+    python scripts/experiment.py --env FetchPush-v4 --demos recordings/fetchpush-expert-10 --preset paper \
+        --set n_cycles=10 --set anneal_epochs=65 --epochs 5 --seeds 0 1 --out runs/gymrobotics/FetchPush-v4
 """
 
 from __future__ import annotations
@@ -22,7 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_one(algo: str, seed: int, args) -> tuple[str, int, float]:
     run_dir = Path(args.out) / f"{algo}-s{seed}"
     cmd = [sys.executable, "-m", "teleop.cli", "train", "--algo", algo, "--env", args.env, "--preset", args.preset,
-           "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(run_dir), "--threads", "1", "--quiet"]
+           "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(run_dir), "--threads", str(args.threads),
+           "--quiet"]  # fmt: skip
+    for override in args.set:
+        cmd += ["--set", override]
     if algo != "ddpg-her":
         cmd += ["--demos", args.demos]
     if (run_dir / "checkpoint.pt").exists():
@@ -43,9 +51,12 @@ def main() -> int:
     ap.add_argument("--demos", default=str(ROOT / "recordings" / "teleop-z-200"))
     ap.add_argument("--out", default=str(ROOT / "runs" / "experiment"))
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads per run (jobs x threads <= cores)")
+    ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="passed to sagail train")
     args = ap.parse_args()
     Path(args.out).mkdir(parents=True, exist_ok=True)
-    jobs = [(a, s) for s in args.seeds for a in ALGOS]
+    jobs = [(a, s) for s in args.seeds for a in args.algos]
     failed = 0
     with ThreadPoolExecutor(args.jobs) as pool:
         for name, rc, secs in pool.map(lambda j: run_one(*j, args), jobs):

@@ -85,13 +85,16 @@ def test_policy_snapshots_and_expert_demos_from_an_epoch(tmp_path, demos):
     assert not np.allclose(first.act(o, g), latest.act(o, g))
     with pytest.raises(CheckpointError, match="no policy snapshot for epoch 7"):
         build_policy(tmp_path / "run", epoch=7)
-    res = evaluate_run(tmp_path / "run", episodes=40, record=tmp_path / "set", epoch=1, keep=2)
+    stamp = "2026-01-01T00:00:00"
+    res = evaluate_run(tmp_path / "run", episodes=40, record=tmp_path / "set", epoch=1, keep=2, created=stamp)
     assert len(res.recorded) == 2 and res.episodes <= 40
     session = json.loads((tmp_path / "set" / "session.json").read_text())
     assert session["kept"] == 2 and session["attempted"] == res.episodes == len(session["episodes"])
     assert all("goal_distance" in a for a in session["episodes"])
-    again = evaluate_run(tmp_path / "run", episodes=40, record=tmp_path / "set2", epoch=1, keep=2)
+    again = evaluate_run(tmp_path / "run", episodes=40, record=tmp_path / "set2", epoch=1, keep=2, created=stamp)
     assert again.success_rate == res.success_rate and again.episodes == res.episodes  # seeded
+    for a, b in zip(res.recorded, again.recorded, strict=True):
+        assert a.read_bytes() == b.read_bytes()  # the same demo files
 
 
 def test_same_seed_gives_identical_metrics(tmp_path, demos):

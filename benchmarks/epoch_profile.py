@@ -1,0 +1,133 @@
+"""Wall time of one training epoch per method, and where it goes, at a given preset (default: the paper's).
+
+    python benchmarks/epoch_profile.py --env FetchPush-v4 --demos recordings/fetchpush-expert-10 \
+        [--preset paper] [--cycles 3] [--threads 2] [--algos ddpg-her goal-sagail ...]
+
+Each method trains for `--cycles` cycles of its preset (one short epoch, with the preset's evaluation), so
+a paper epoch of 50 cycles is extrapolated as 50 x the median cycle plus the measured evaluation. The
+phases are the trainer's own clocks (metrics.csv time_*_s); inside them, wrappers time the calls that
+could dominate: env.step and the exploring actor's forward in collection, HER sampling, the
+discriminator's reward on the policy batch, and the DDPG gradient step in the policy updates.
+Runs go one after another in this process, so the figures compare side by side on one noisy machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import torch
+
+ALGOS = ("ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail")
+
+
+class _Timers:
+    """Wraps attributes of modules/classes to accumulate their wall time by name."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.calls: dict[str, int] = defaultdict(int)
+        self._undo = []
+
+    def wrap(self, owner, attr: str, name: str) -> None:
+        original = getattr(owner, attr)
+
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds[name] += time.perf_counter() - t0
+                self.calls[name] += 1
+
+        setattr(owner, attr, timed)
+        self._undo.append((owner, attr, original))
+
+    def reset(self) -> None:
+        self.seconds.clear()
+        self.calls.clear()
+
+    def restore(self) -> None:
+        for owner, attr, original in reversed(self._undo):
+            setattr(owner, attr, original)
+
+
+def profile_algo(algo: str, args, timers: _Timers) -> dict:
+    from learner.config import make_config
+    from learner.trainer import PHASE_COLUMNS, Trainer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,
+                         n_cycles=args.cycles, torch_threads=args.threads, progress=False)  # fmt: skip
+        if algo != "ddpg-her":
+            overrides["demos"] = args.demos
+        cfg = make_config(args.preset, **overrides)
+        full_cycles = make_config(args.preset).n_cycles
+        trainer = Trainer(cfg)
+        for env in trainer.envs:  # instance attributes shadow the wrapper chain's step
+            timers.wrap(env, "step", "collect/env.step")
+        timers.reset()
+        trainer.run()
+        row = trainer.metrics[-1]
+    cycle = {c: float(row[c]) / args.cycles for c in PHASE_COLUMNS if c != "time_eval_s"}
+    per_epoch = sum(cycle.values()) * full_cycles + float(row["time_eval_s"])
+    detail = {k: v / args.cycles * full_cycles for k, v in timers.seconds.items()}
+    return {"algo": algo, "cycle": cycle, "eval": float(row["time_eval_s"]), "epoch_s": per_epoch,
+            "detail": detail, "full_cycles": full_cycles}  # fmt: skip
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="FetchPush-v4")
+    ap.add_argument("--demos", default="recordings/fetchpush-expert-10")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--cycles", type=int, default=3, help="cycles timed per method")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    from learner import ddpg, discriminator, trainer
+
+    timers = _Timers()
+    # trainer.py imported these names into its namespace: wrap them there
+    timers.wrap(trainer, "sample_her", "policy+disc/her_sample")
+    timers.wrap(trainer, "rollout_episodes", "collect/total")
+    timers.wrap(ddpg.DDPG, "act", "collect/actor")
+    timers.wrap(ddpg.DDPG, "update", "policy/ddpg_step")
+    timers.wrap(discriminator.Discriminator, "prob_expert", "policy/gail_reward")
+    timers.wrap(discriminator.Discriminator, "update", "disc/step")
+    results = []
+    try:
+        for algo in args.algos:
+            print(f"profiling {algo} ({args.cycles} cycles of {args.preset}) ...", file=sys.stderr, flush=True)
+            results.append(profile_algo(algo, args, timers))
+    finally:
+        timers.restore()
+
+    n = results[0]["full_cycles"]
+    print(f"\n{args.env}, preset {args.preset} ({n} cycles an epoch), {args.threads} torch threads; "
+          f"seconds per epoch, extrapolated from {args.cycles} cycles")  # fmt: skip
+    cols = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s")
+    print(f"{'method':<12} {'epoch':>8} {'collect':>8} {'store':>7} {'disc':>7} {'policy':>8} {'eval':>6}")
+    for r in results:
+        parts = [r["cycle"][c] * n for c in cols]
+        cells = " ".join(f"{p:{w}.1f}" for p, w in zip(parts, (8, 7, 7, 8), strict=True))
+        print(f"{r['algo']:<12} {r['epoch_s']:8.0f} {cells} {r['eval']:6.1f}")
+    print("\ninside the phases (seconds per epoch; collect/* includes the evaluation's episodes):")
+    names = sorted({k for r in results for k in r["detail"]})
+    print(f"{'':<24}" + "".join(f"{r['algo']:>13}" for r in results))
+    for name in names:
+        print(f"{name:<24}" + "".join(f"{r['detail'].get(name, 0.0):13.1f}" for r in results))
+    med = statistics.median(r["epoch_s"] for r in results)
+    print(f"\nmedian epoch over methods: {med:.0f} s = {med / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
