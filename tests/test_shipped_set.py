@@ -1,8 +1,11 @@
-"""The shipped demo set stays reproducible: its command gives its first episode back, byte for byte, and
-its files re-simulate exactly with this version of the env."""
+"""The shipped demo sets stay reproducible: the teleoperation set's command gives its first episode back,
+byte for byte, and its files re-simulate exactly with this version of the env; the FetchPush expert set
+loads, analyses as shipped, and re-runs in MuJoCo (when the gymrobotics extra is there)."""
 
+import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from teleop.mcap_io import load_episodes, read_messages
@@ -32,3 +35,39 @@ def test_the_recording_command_reproduces_the_first_episode(tmp_path):
     assert res.kept == 1
     for topic in ("/step", "/joint_targets", "/final"):
         assert read_messages(res.paths[0], topic) == read_messages(SET / "episode_000000.mcap", topic), topic
+
+
+FETCH_SET = SET.parent / "fetchpush-expert-10"
+
+
+def test_the_fetchpush_expert_set_loads_and_its_analysis_reproduces(tmp_path):
+    import json
+
+    from teleop.analyze import analyze
+
+    loaded = load_episodes(FETCH_SET)
+    assert len(loaded.episodes) == 10 and not loaded.errors
+    assert {ep.metadata["env_id"] for ep in loaded.episodes} == {"FetchPush-v4"}
+    assert all(ep.successes[-1] for ep in loaded.episodes)  # only successful rollouts were kept
+    got = analyze([FETCH_SET], tmp_path, plot=False)
+    shipped = json.loads((SET.parent / "fetchpush-expert-10-analysis" / "summary.json").read_text())
+    for key in ("episodes", "goal_family", "goal_distance_counts", "mean_time_at_goal_fraction", "mean_longest_hold"):
+        assert got[key] == shipped[key], key
+
+
+@pytest.mark.skipif(importlib.util.find_spec("gymnasium_robotics") is None, reason="gymrobotics extra absent")
+def test_the_fetchpush_demos_are_real_rollouts_of_the_env():
+    """Re-running a demo's actions from its seed gives its observations back: the files are what the env did."""
+    from learner.envs import make_env
+
+    ep = load_episodes([sorted(FETCH_SET.glob("*.mcap"))[0]]).episodes[0]
+    env = make_env("FetchPush-v4")
+    try:
+        obs, _ = env.reset(seed=int(ep.metadata["seed"]))
+        observations = [obs["observation"]]
+        for u in ep.actions:
+            obs, *_ = env.step(u)
+            observations.append(obs["observation"])
+    finally:
+        env.close()
+    np.testing.assert_allclose(np.array(observations), ep.observations, atol=1e-6)
