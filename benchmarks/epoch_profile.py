@@ -32,6 +32,7 @@ class _Timers:
     def __init__(self):
         self.seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
+        self.eval_seconds: dict[str, float] = defaultdict(float)  # the part spent inside the evaluation
         self._undo = []
 
     def wrap(self, owner, attr: str, name: str) -> None:
@@ -48,9 +49,25 @@ class _Timers:
         setattr(owner, attr, timed)
         self._undo.append((owner, attr, original))
 
+    def wrap_eval(self, owner, attr: str) -> None:
+        """The evaluation runs once an epoch, not once a cycle: keep its share apart for extrapolating."""
+        original = getattr(owner, attr)
+
+        def timed(*args, **kwargs):
+            before = dict(self.seconds)
+            try:
+                return original(*args, **kwargs)
+            finally:
+                for k, v in self.seconds.items():
+                    self.eval_seconds[k] += v - before.get(k, 0.0)
+
+        setattr(owner, attr, timed)
+        self._undo.append((owner, attr, original))
+
     def reset(self) -> None:
         self.seconds.clear()
         self.calls.clear()
+        self.eval_seconds.clear()
 
     def restore(self) -> None:
         for owner, attr, original in reversed(self._undo):
@@ -76,7 +93,8 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
         row = trainer.metrics[-1]
     cycle = {c: float(row[c]) / args.cycles for c in PHASE_COLUMNS if c != "time_eval_s"}
     per_epoch = sum(cycle.values()) * full_cycles + float(row["time_eval_s"])
-    detail = {k: v / args.cycles * full_cycles for k, v in timers.seconds.items()}
+    ev = timers.eval_seconds
+    detail = {k: (v - ev.get(k, 0.0)) / args.cycles * full_cycles + ev.get(k, 0.0) for k, v in timers.seconds.items()}
     return {"algo": algo, "cycle": cycle, "eval": float(row["time_eval_s"]), "epoch_s": per_epoch,
             "detail": detail, "full_cycles": full_cycles}  # fmt: skip
 
@@ -102,6 +120,7 @@ def main(argv=None) -> int:
     timers.wrap(ddpg.DDPG, "update", "policy/ddpg_step")
     timers.wrap(discriminator.Discriminator, "prob_expert", "policy/gail_reward")
     timers.wrap(discriminator.Discriminator, "update", "disc/step")
+    timers.wrap_eval(trainer.Trainer, "evaluate")
     results = []
     try:
         for algo in args.algos:
@@ -119,7 +138,7 @@ def main(argv=None) -> int:
         parts = [r["cycle"][c] * n for c in cols]
         cells = " ".join(f"{p:{w}.1f}" for p, w in zip(parts, (8, 7, 7, 8), strict=True))
         print(f"{r['algo']:<12} {r['epoch_s']:8.0f} {cells} {r['eval']:6.1f}")
-    print("\ninside the phases (seconds per epoch; collect/* includes the evaluation's episodes):")
+    print("\ninside the phases (seconds per epoch; collect/* includes the evaluation):")
     names = sorted({k for r in results for k in r["detail"]})
     print(f"{'':<24}" + "".join(f"{r['algo']:>13}" for r in results))
     for name in names:
