@@ -31,21 +31,26 @@ DEG = math.pi / 180
 
 def crafted(theta: float, successes, axis=(0.0, 0.0, 1.0)) -> Episode:
     """An episode whose block starts `theta` rad from its goal (about `axis`), with the given successes."""
-    s = np.asarray(successes, dtype=bool)
-    T = len(s)
     q0 = from_axis_angle(np.asarray(axis, float), theta)
     goal = np.array([0.0, 0.0, 0.05, 1.0, 0.0, 0.0, 0.0])
-    ag = np.tile(np.r_[0.0, 0.0, 0.05, q0], (T + 1, 1))
-    obs = np.zeros((T + 1, 61))
-    obs[:, -7:] = ag
+    return constant_goal_episode(np.r_[0.0, 0.0, 0.05, q0], goal, successes, "ShadowHandBlockRotateZ-v0", 61, 54, 20)
+
+
+def constant_goal_episode(ag0, goal, successes, env_id: str, obs_dim: int, ag_at: int, act_dim: int) -> Episode:
+    """An episode that sits at achieved goal `ag0` (also written into the observation at `ag_at`)."""
+    s = np.asarray(successes, dtype=bool)
+    T = len(s)
+    ag = np.tile(ag0, (T + 1, 1))
+    obs = np.zeros((T + 1, obs_dim))
+    obs[:, ag_at : ag_at + ag.shape[1]] = ag
     return Episode(
         observations=obs,
         achieved_goals=ag,
         desired_goals=np.tile(goal, (T, 1)),
-        actions=np.zeros((T, 20)),
+        actions=np.zeros((T, act_dim)),
         rewards=s.astype(float) - 1.0,
         successes=s,
-        metadata={"env_id": "ShadowHandBlockRotateZ-v0", "seed": 0},
+        metadata={"env_id": env_id, "seed": 0},
     )
 
 
@@ -64,8 +69,12 @@ def episodes(spec):
 
 
 def write_set(folder, spec):
+    return write_episodes(folder, episodes(spec))
+
+
+def write_episodes(folder, eps, start=0):
     folder.mkdir(parents=True, exist_ok=True)
-    for i, ep in enumerate(episodes(spec)):
+    for i, ep in enumerate(eps, start):
         write_episode(folder / f"episode_{i:04d}.mcap", ep, {"created": "2025-01-01T00:00:00Z"})
     return folder
 
@@ -230,27 +239,12 @@ POS_COUNTS = [1, 2, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1]
 
 def crafted_position(d: float, successes, direction=(0.6, 0.8, 0.0)) -> Episode:
     """A FetchPush-like episode whose object starts `d` m from its 3-d goal, with the given successes."""
-    s = np.asarray(successes, dtype=bool)
-    T = len(s)
-    ag = np.tile(FETCH_GOAL + d * np.asarray(direction), (T + 1, 1))
-    obs = np.zeros((T + 1, 25))
-    obs[:, 3:6] = ag
-    return Episode(
-        observations=obs,
-        achieved_goals=ag,
-        desired_goals=np.tile(FETCH_GOAL, (T, 1)),
-        actions=np.zeros((T, 4)),
-        rewards=s.astype(float) - 1.0,
-        successes=s,
-        metadata={"env_id": "FetchPush-v4", "seed": 0},
-    )
+    start = FETCH_GOAL + d * np.asarray(direction)
+    return constant_goal_episode(start, FETCH_GOAL, successes, "FetchPush-v4", 25, 3, 4)
 
 
 def write_position_set(folder, spec, start=0):
-    folder.mkdir(parents=True, exist_ok=True)
-    for i, (d, s) in enumerate(spec, start):
-        write_episode(folder / f"episode_{i:04d}.mcap", crafted_position(d, s), {"created": "2025-01-01T00:00:00Z"})
-    return folder
+    return write_episodes(folder, [crafted_position(d, s) for d, s in spec], start)
 
 
 def test_position_goals_land_in_their_bins_and_hold_numbers_are_exact():
