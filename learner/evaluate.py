@@ -9,7 +9,6 @@ imported only when asked for, so evaluation works without the MCAP side.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import numpy as np
 
 from learner.envs import make_env
 from learner.rollout import rollout_episodes
-from learner.trainer import build_policy
+from learner.trainer import atomic_write, build_policy
 
 
 @dataclass
@@ -104,6 +103,4 @@ def _write_session(out: Path, attempts: list[dict], source: str, env_id: str, se
         "rejected": len(attempts) - kept, "rejection_reasons": reasons, "status": "complete",
         "episodes": attempts,
     }  # fmt: skip
-    tmp = out / "session.json.partial"
-    tmp.write_text(json.dumps(session, indent=1) + "\n")
-    os.replace(tmp, out / "session.json")
+    atomic_write(out / "session.json", (json.dumps(session, indent=1) + "\n").encode())

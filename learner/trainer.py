@@ -100,24 +100,35 @@ def _to_torch(obj):
     return obj
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".partial")
     tmp.write_bytes(data)
     os.replace(tmp, path)
+
+
+def _atomic_torch_save(obj: dict, path: Path) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
+    os.replace(tmp, path)
+
+
+def _load_state(path: Path, what: str, lead: str = "") -> dict:
+    """A checkpoint or policy snapshot, checked for our format; any failure is one CheckpointError line."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a damaged file
+        why = (str(exc).strip().splitlines() or [""])[0][:200]
+        raise CheckpointError(f"{lead}{path} is unreadable ({type(exc).__name__}: {why})") from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{lead}{path} is not a {FORMAT} {what}")
+    return state
 
 
 def read_checkpoint(run_dir: Path) -> dict:
     path = Path(run_dir) / CHECKPOINT
     if not path.exists():
         raise CheckpointError(f"cannot resume: no {CHECKPOINT} in {run_dir}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds for a damaged file
-        why = (str(exc).strip().splitlines() or [""])[0][:200]
-        raise CheckpointError(f"cannot resume: {path} is unreadable ({type(exc).__name__}: {why})") from exc
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise CheckpointError(f"cannot resume: {path} is not a {FORMAT} checkpoint")
-    return state
+    return _load_state(path, "checkpoint", "cannot resume: ")
 
 
 class Trainer:
@@ -249,7 +260,7 @@ class Trainer:
     def run(self, stop_after_epoch: int | None = None) -> TrainResult:
         cfg = self.cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        _atomic_write(self.run_dir / "config.json", (cfg.to_json() + "\n").encode())
+        atomic_write(self.run_dir / "config.json", (cfg.to_json() + "\n").encode())
         session_start, session_epochs = time.perf_counter(), 0
         try:
             while self.epoch < cfg.epochs:
@@ -408,17 +419,12 @@ class Trainer:
             "agent": self.agent.state_dict(), "disc": self.disc.state_dict() if self.disc else None,
             "R_B": self.R_B.state_dict(), "R_E": self.R_E.state_dict() if self.R_E is not None else None,
         }  # fmt: skip
-        tmp = self.run_dir / (CHECKPOINT + ".partial")
-        torch.save(_to_torch(state), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
-        os.replace(tmp, self.run_dir / CHECKPOINT)
-        snap_dir = self.run_dir / SNAPSHOTS
-        snap_dir.mkdir(exist_ok=True)
+        _atomic_torch_save(state, self.run_dir / CHECKPOINT)
+        (self.run_dir / SNAPSHOTS).mkdir(exist_ok=True)
         snap = {"format": FORMAT, "config": self.cfg.to_dict(), "epoch": self.epoch,
                 "success_rate": self.last_success, "agent": self.agent.policy_state_dict()}  # fmt: skip
-        snap_path = snap_dir / f"epoch-{self.epoch:04d}.pt"
-        torch.save(_to_torch(snap), snap_path.with_name(snap_path.name + ".partial"))
-        os.replace(snap_path.with_name(snap_path.name + ".partial"), snap_path)
-        _atomic_write(self.run_dir / METRICS, _metrics_csv(self.metrics).encode())
+        _atomic_torch_save(snap, self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}.pt")
+        atomic_write(self.run_dir / METRICS, _metrics_csv(self.metrics).encode())
         try:
             plot_learning_curve(self.metrics, self.run_dir / "learning_curve.png", self.cfg.algo)
         except Exception as exc:  # a plot must never kill a run
@@ -564,13 +570,7 @@ def read_snapshot(run_dir, epoch: int) -> dict:
     if not path.exists():
         have = sorted(p.stem.removeprefix("epoch-") for p in (Path(run_dir) / SNAPSHOTS).glob("epoch-*.pt"))
         raise CheckpointError(f"no policy snapshot for epoch {epoch} in {run_dir} (have: {', '.join(have) or 'none'})")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"{path} is unreadable ({type(exc).__name__})") from exc
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a {FORMAT} policy snapshot")
-    return state
+    return _load_state(path, "policy snapshot")
 
 
 def build_policy(run_dir, epoch: int | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
