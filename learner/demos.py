@@ -76,24 +76,19 @@ def generate_demos(
     rule is 5) as Episodes, until `n_episodes` are kept or `max_attempts` episodes have run. The metadata
     carries what the MCAP writer needs (env_id, seed, length, return, source, ...)."""
     from learner.envs import env_info, make_env
-    from learner.rollout import longest_run, rollout_episodes
+    from learner.rollout import longest_run, seeded_episodes
 
     envs = [make_env(env_id) for _ in range(max(1, min(num_envs, n_episodes)))]
     info = env_info(envs[0], env_id)
     rng = np.random.default_rng(seed)
     kept: list[Episode] = []
-    attempts = 0
     max_attempts = max_attempts if max_attempts is not None else 10 * n_episodes
     try:
-        while len(kept) < n_episodes and attempts < max_attempts:
-            batch_envs = envs[: min(len(envs), max_attempts - attempts)]
-            seeds = rng.integers(0, 2**31 - 1, len(batch_envs))
-            batch = rollout_episodes(batch_envs, info.horizon, policy, seeds, info.family.success)
-            attempts += batch.n
-            for i in range(batch.n):
-                ok = batch.successes[i, -1] and longest_run(batch.successes[i]) > min_hold_steps
-                if ok and len(kept) < n_episodes:
-                    kept.append(batch.to_episode(i, env_id, int(seeds[i]), source, f"{len(kept):06d}"))
+        for batch, i, ep_seed in seeded_episodes(envs, info.horizon, policy, rng, max_attempts, info.family.success):
+            if len(kept) >= n_episodes:
+                break
+            if batch.successes[i, -1] and longest_run(batch.successes[i]) > min_hold_steps:
+                kept.append(batch.to_episode(i, env_id, ep_seed, source, f"{len(kept):06d}"))
     finally:
         for env in envs:
             env.close()

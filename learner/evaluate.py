@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from learner.envs import make_env
-from learner.rollout import rollout_episodes
+from learner.rollout import seeded_episodes
 from learner.trainer import atomic_write, build_policy
 
 
@@ -57,38 +57,32 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     try:
-        left, k = episodes, 0
-        while left > 0 and (keep is None or len(recorded) < keep):
-            batch_envs = envs[: min(left, n_envs)]
-            seeds = rng.integers(0, 2**31 - 1, len(batch_envs))
-            batch = rollout_episodes(batch_envs, info.horizon, lambda o, ag, g: agent.act(o, g), seeds,
-                                     info.family.success)  # fmt: skip
-            dist = info.family.distance(batch.ag[:, 0], batch.g[:, 0])
-            for i in range(batch.n):
-                if keep is not None and len(recorded) >= keep:
-                    break  # episodes run past a full set are not part of it (nor of its kept rate)
-                ok = bool(batch.successes[i, -1])
-                successes.append(ok)
-                returns.append(float(batch.returns[i]))
-                take = write_episode is not None and (ok or not only_successful)
-                path = out / f"episode_{k:06d}.mcap" if take else None
-                if take:
-                    write_episode(path, batch.to_episode(i, cfg.env_id, int(seeds[i]), source, f"{k:06d}", created))
-                    recorded.append(path)
-                attempts.append({
-                    "attempt": k, "seed": int(seeds[i]), "length": info.horizon, "kept": take,
-                    "reason": None if take else "not successful at the last step",
-                    "file": path.name if take else None, "success_steps": int(batch.successes[i].sum()),
-                    "episode_return": float(batch.returns[i]), "goal_distance": float(dist[i]),
-                })  # fmt: skip
-                k += 1
-            left -= len(batch_envs)
+        for batch, i, ep_seed in seeded_episodes(envs, info.horizon, lambda o, ag, g: agent.act(o, g), rng,
+                                                 episodes, info.family.success):  # fmt: skip
+            if keep is not None and len(recorded) >= keep:
+                break  # episodes run past a full set are not part of it (nor of its kept rate)
+            k = len(attempts)
+            ok = bool(batch.successes[i, -1])
+            successes.append(ok)
+            returns.append(float(batch.returns[i]))
+            take = write_episode is not None and (ok or not only_successful)
+            path = out / f"episode_{k:06d}.mcap" if take else None
+            if take:
+                write_episode(path, batch.to_episode(i, cfg.env_id, ep_seed, source, f"{k:06d}", created))
+                recorded.append(path)
+            attempts.append({
+                "attempt": k, "seed": ep_seed, "length": info.horizon, "kept": take,
+                "reason": None if take else "not successful at the last step",
+                "file": path.name if take else None, "success_steps": int(batch.successes[i].sum()),
+                "episode_return": float(batch.returns[i]),
+                "goal_distance": float(info.family.distance(batch.ag[i, 0], batch.g[i, 0])),
+            })  # fmt: skip
     finally:
         for env in envs:
             env.close()
     if out is not None:
         _write_session(out, attempts, source, cfg.env_id, seed, episodes)
-    return EvalResult(k, float(np.mean(successes)), float(np.mean(returns)), recorded)
+    return EvalResult(len(attempts), float(np.mean(successes)), float(np.mean(returns)), recorded)
 
 
 def _write_session(out: Path, attempts: list[dict], source: str, env_id: str, seed: int, requested: int) -> None:

@@ -106,3 +106,16 @@ def rollout_episodes(envs, horizon: int, policy, seeds, success_fn=None) -> Epis
                     s_b[i, t] = bool(success_fn(ag[i], g[i]))
             obs_b[:, t + 1], ag_b[:, t + 1] = o, ag
     return EpisodeBatch(obs_b, ag_b, g_b, u_b, r_b, s_b)
+
+
+def seeded_episodes(envs, horizon: int, policy, rng: np.random.Generator, max_episodes: int, success_fn=None):
+    """Yield (batch, i, seed) for up to `max_episodes` episodes, run len(envs) at a time with seeds drawn from
+    `rng` a batch at a time; the consumer may stop early (evaluation, demo generation until N are kept)."""
+    left = max_episodes
+    while left > 0:
+        batch_envs = envs[: min(left, len(envs))]
+        seeds = rng.integers(0, 2**31 - 1, len(batch_envs))
+        batch = rollout_episodes(batch_envs, horizon, policy, seeds, success_fn)
+        for i in range(batch.n):
+            yield batch, i, int(seeds[i])
+        left -= len(batch_envs)
