@@ -110,12 +110,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
-    from learner import ddpg, discriminator, trainer
+    from learner import ddpg, discriminator, rollout, trainer
 
     timers = _Timers()
-    # trainer.py imported these names into its namespace: wrap them there
+    # wrapped where they are looked up: trainer.py imported sample_her into its namespace
     timers.wrap(trainer, "sample_her", "policy+disc/her_sample")
-    timers.wrap(trainer, "rollout_episodes", "collect/total")
+    timers.wrap(rollout, "rollout_episodes", "collect/total")
     timers.wrap(ddpg.DDPG, "act", "collect/actor")
     timers.wrap(ddpg.DDPG, "update", "policy/ddpg_step")
     timers.wrap(discriminator.Discriminator, "prob_expert", "policy/gail_reward")

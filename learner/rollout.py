@@ -108,14 +108,27 @@ def rollout_episodes(envs, horizon: int, policy, seeds, success_fn=None) -> Epis
     return EpisodeBatch(obs_b, ag_b, g_b, u_b, r_b, s_b)
 
 
-def seeded_episodes(envs, horizon: int, policy, rng: np.random.Generator, max_episodes: int, success_fn=None):
-    """Yield (batch, i, seed) for up to `max_episodes` episodes, run len(envs) at a time with seeds drawn from
-    `rng` a batch at a time; the consumer may stop early (evaluation, demo generation until N are kept)."""
+def seeded_batches(envs, horizon: int, policy, rng: np.random.Generator, max_episodes: int, success_fn=None):
+    """Yield (batch, seeds) for `max_episodes` episodes, run len(envs) at a time, each batch's seeds drawn from
+    `rng` just before it runs: training collection, evaluation and demo generation all draw this way, so a
+    run's seed stream does not depend on which of them consumed it."""
     left = max_episodes
     while left > 0:
         batch_envs = envs[: min(left, len(envs))]
         seeds = rng.integers(0, 2**31 - 1, len(batch_envs))
-        batch = rollout_episodes(batch_envs, horizon, policy, seeds, success_fn)
+        yield rollout_episodes(batch_envs, horizon, policy, seeds, success_fn), seeds
+        left -= len(batch_envs)
+
+
+def seeded_episodes(envs, horizon: int, policy, rng: np.random.Generator, max_episodes: int, success_fn=None):
+    """Yield (batch, i, seed) episode by episode; the consumer may stop early (evaluation, demo generation
+    until N are kept), and no seeds are drawn for batches it never asks for."""
+    for batch, seeds in seeded_batches(envs, horizon, policy, rng, max_episodes, success_fn):
         for i in range(batch.n):
             yield batch, i, int(seeds[i])
-        left -= len(batch_envs)
+
+
+def concat_batches(parts: list[EpisodeBatch]) -> EpisodeBatch:
+    """One batch from several, episodes in order."""
+    fields = ("obs", "ag", "g", "u", "rewards", "successes")
+    return EpisodeBatch(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields))

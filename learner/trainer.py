@@ -40,7 +40,7 @@ from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
 from learner.envs import C_COMB_DEFAULT, EnvInfo, env_info, make_env
 from learner.her import concat, future_p, gather, her_indices, sample_her
-from learner.rollout import EpisodeBatch, rollout_episodes
+from learner.rollout import EpisodeBatch, concat_batches, seeded_batches
 from learner.schedules import Schedule
 from learner.selection import Route, select_for_expert
 
@@ -342,18 +342,13 @@ class Trainer:
         return row
 
     def _collect(self, n_episodes: int, explore: bool) -> EpisodeBatch:
-        cfg, parts = self.cfg, []
+        cfg = self.cfg
         if explore:
             policy = lambda o, ag, g: self.agent.act(o, g, self.rng, cfg.noise_eps, cfg.random_eps)  # noqa: E731
         else:
             policy = lambda o, ag, g: self.agent.act(o, g)  # noqa: E731
-        left = n_episodes
-        while left > 0:
-            envs = self.envs[: min(left, len(self.envs))]
-            seeds = self.rng.integers(0, 2**31 - 1, len(envs))
-            parts.append(rollout_episodes(envs, self.info.horizon, policy, seeds, self.family.success))
-            left -= len(envs)
-        return EpisodeBatch(*(np.concatenate(xs) for xs in zip(*(_fields(p) for p in parts), strict=True)))
+        batches = seeded_batches(self.envs, self.info.horizon, policy, self.rng, n_episodes, self.family.success)
+        return concat_batches([batch for batch, _ in batches])
 
     def _route(self, batch: EpisodeBatch, routes: np.ndarray) -> np.ndarray:
         """Goal-SAGAIL's self-adaptive expert buffer: which new episodes join R_E (others: R_B)."""
@@ -512,10 +507,6 @@ def expert_fraction(scheduled: float, start: float, floor: str, n_expert: int, n
 def _push(stats: dict, values: dict) -> None:
     for k, v in values.items():
         stats.setdefault(k, []).append(v)
-
-
-def _fields(b: EpisodeBatch):
-    return (b.obs, b.ag, b.g, b.u, b.rewards, b.successes)
 
 
 def _hms(seconds: float) -> str:
