@@ -63,9 +63,7 @@ def main() -> None:
         for f in frames:
             r(f)
         live.append((time.perf_counter() - t) * 1e3 / len(frames))
-    print(
-        f"input: {label}, {len(frames)} frames; batch over {args.frames} tiled frames, {args.repeats} repeats"
-    )
+    print(f"input: {label}, {len(frames)} frames; batch over {args.frames} tiled frames, {args.repeats} repeats")
     print(f"batch (arrays)       : {statistics.median(batch):10.0f} frames/s")
     print(f"batch (HandFrames)   : {statistics.median(packed):10.0f} frames/s  (packing included)")
     print(f"live (per frame)     : {statistics.median(live):10.3f} ms/frame")

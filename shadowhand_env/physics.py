@@ -118,9 +118,7 @@ class HandPhysics:
         names = [pb.getJointInfo(self.hand, j, physicsClientId=self.client)[1].decode() for j in range(n)]
         # Map by name, never by the order the parser returns.
         self.joint_ids = [names.index(name) for name in J.JOINT_NAMES]
-        self.link_ids = {
-            pb.getJointInfo(self.hand, j, physicsClientId=self.client)[12].decode(): j for j in range(n)
-        }
+        self.link_ids = {pb.getJointInfo(self.hand, j, physicsClientId=self.client)[12].decode(): j for j in range(n)}
         self.link_ids["forearm"] = -1
         info = [pb.getJointInfo(self.hand, j, physicsClientId=self.client) for j in self.joint_ids]
         self.max_forces = np.array([i[10] for i in info])
@@ -183,8 +181,9 @@ class HandPhysics:
 
     # -- block -----------------------------------------------------------------------------------------
     def set_block_pose(self, position, quat_wxyz, remove_hand_block: bool = False) -> None:
-        pb.resetBasePositionAndOrientation(self.block, list(map(float, position)),
-                                           to_pybullet(quat_wxyz).tolist(), physicsClientId=self.client)
+        pb.resetBasePositionAndOrientation(
+            self.block, list(map(float, position)), to_pybullet(quat_wxyz).tolist(), physicsClientId=self.client
+        )
         pb.resetBaseVelocity(self.block, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
 
     def hide_block(self) -> None:

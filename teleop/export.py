@@ -49,9 +49,7 @@ def export_joint_stream(
         if jsonl:  # JSON lines keeps extra keys: where each episode came from
             info.update(episode_id=md.get("episode_id"), env_id=md.get("env_id"), source=md.get("source"))
         episodes.append(info)
-        frames.extend(
-            JointFrame((tick + t) * period_us, ep.joint_targets[t], episode=k) for t in range(len(ep))
-        )
+        frames.extend(JointFrame((tick + t) * period_us, ep.joint_targets[t], episode=k) for t in range(len(ep)))
         tick += len(ep)
     write_joint_stream(out_path, frames, episodes)
     return {

@@ -124,9 +124,7 @@ def _csv_text(frames, eps: dict[int, dict], with_episode: bool) -> str:
     for e in eps.values():
         extra = set(e) - _EPISODE_KEYS_CSV
         if extra:
-            raise ValueError(
-                f"CSV joint streams carry only seed and quaternions; use .jsonl for {sorted(extra)}"
-            )
+            raise ValueError(f"CSV joint streams carry only seed and quaternions; use .jsonl for {sorted(extra)}")
     with_goals = with_episode and any(k in e for e in eps.values() for k in ("seed",) + QUAT_KEYS)
     header = ["timestamp_us"] + (["episode"] if with_episode else []) + list(JOINT_NAMES)
     header += list(GOAL_COLUMNS) if with_goals else []
@@ -314,9 +312,7 @@ def _read_jsonl(path, text: str) -> JointStream:
         try:
             rec = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise SourceError(
-                f"{path}: invalid JSON at line {lineno} column {exc.colno}: {exc.msg}"
-            ) from None
+            raise SourceError(f"{path}: invalid JSON at line {lineno} column {exc.colno}: {exc.msg}") from None
         if not isinstance(rec, dict):
             raise SourceError(f"{path}: line {lineno} is not a JSON object")
         if "episode_info" in rec:

@@ -258,9 +258,7 @@ def frame_to_dict(frame: HandFrame, decimals: int | None = None) -> dict:
             p = {"id": h.hand_id * 10 + d.type, "handId": h.hand_id, "type": d.type, "tool": False}
             if np.isfinite(j[0]).all():
                 p["carpPosition"] = _list(j[0])
-            for key, row in zip(
-                ("mcpPosition", "pipPosition", "dipPosition", "tipPosition"), j[1:], strict=True
-            ):
+            for key, row in zip(("mcpPosition", "pipPosition", "dipPosition", "tipPosition"), j[1:], strict=True):
                 p[key] = _list(row)
             if d.bases is not None:
                 p["bases"] = np.reshape(_list(d.bases), (4, 3, 3)).tolist()
@@ -330,9 +328,7 @@ def read_text(path: str | Path) -> str:
 
 
 def _json_error(path, exc: json.JSONDecodeError, line_offset: int = 0) -> SourceError:
-    return SourceError(
-        f"{path}: invalid JSON at line {exc.lineno + line_offset} column {exc.colno}: {exc.msg}"
-    )
+    return SourceError(f"{path}: invalid JSON at line {exc.lineno + line_offset} column {exc.colno}: {exc.msg}")
 
 
 def load_recording(path: str | Path, keep_raw: bool = True) -> LeapRecording:
@@ -348,9 +344,7 @@ def load_recording(path: str | Path, keep_raw: bool = True) -> LeapRecording:
         return _parse_playback(path, doc, keep_raw)
     if isinstance(doc, dict) and ("version" in doc or "hands" in doc or "timestamp" in doc):
         return _parse_stream(path, text, keep_raw)
-    raise SourceError(
-        f"{path}: not a Leap recording (no 'frames' and not a protocol-{PROTOCOL_VERSION} stream)"
-    )
+    raise SourceError(f"{path}: not a Leap recording (no 'frames' and not a protocol-{PROTOCOL_VERSION} stream)")
 
 
 def _finish(rec: LeapRecording) -> LeapRecording:
@@ -359,9 +353,7 @@ def _finish(rec: LeapRecording) -> LeapRecording:
     if not any(f.hands for f in rec.frames) and rec.nan_hands == 0:
         raise SourceError(f"{rec.path}: no hands in any of the {len(rec.frames)} frames")
     if not any(f.hands for f in rec.frames):
-        raise SourceError(
-            f"{rec.path}: no usable hands: every hand of the {len(rec.frames)} frames has NaN positions"
-        )
+        raise SourceError(f"{rec.path}: no usable hands: every hand of the {len(rec.frames)} frames has NaN positions")
     return rec
 
 
@@ -409,9 +401,7 @@ def parse_stream_message(text: str) -> dict | None:
         raise ValueError("message is not a JSON object")
     if "version" in msg and "hands" not in msg:
         if msg["version"] != PROTOCOL_VERSION:
-            raise ValueError(
-                f"unsupported Leap protocol version {msg['version']!r} (need {PROTOCOL_VERSION})"
-            )
+            raise ValueError(f"unsupported Leap protocol version {msg['version']!r} (need {PROTOCOL_VERSION})")
         return None
     if "event" in msg or ("hands" not in msg and "timestamp" not in msg):
         return None

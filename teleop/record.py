@@ -75,9 +75,7 @@ class RecordConfig:
         run-control options (episode count, resume, output dir, progress, created) are not in it."""
         return {
             "source": self.source,
-            "source_kwargs": {
-                k: _jsonable(v) for k, v in sorted(self.source_kwargs.items()) if k not in STREAM_LENGTH
-            },
+            "source_kwargs": {k: _jsonable(v) for k, v in sorted(self.source_kwargs.items()) if k not in STREAM_LENGTH},
             "env_id": self.env_id,
             "env_kwargs": {k: _jsonable(v) for k, v in sorted(self.env_kwargs.items())},
             "seed": int(self.seed),
@@ -397,9 +395,7 @@ def _load_session(cfg: RecordConfig, out: Path) -> dict[str, Any]:
     existing = sorted(out.glob(EPISODE_GLOB))
     if not cfg.resume:
         if path.exists() or existing:
-            raise RecordError(
-                f"{out} already holds a recording; pass --resume to continue it or pick a new --out"
-            )
+            raise RecordError(f"{out} already holds a recording; pass --resume to continue it or pick a new --out")
         return _new_session(cfg)
     if not path.exists():
         if existing:

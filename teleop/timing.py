@@ -166,9 +166,7 @@ class Resampler:
             self._prev, self._prev_emitted = first, False
             self._t0 = first.timestamp_us if self._start is None else int(self._start)
         t = self._t0 + self._k * self.period_us
-        if (
-            t < self._prev.timestamp_us
-        ):  # start_us before the first frame: skip the ticks with nothing to show
+        if t < self._prev.timestamp_us:  # start_us before the first frame: skip the ticks with nothing to show
             self._k += -(-(self._prev.timestamp_us - t) // self.period_us)
             t = self._t0 + self._k * self.period_us
         if self._ahead is None and not self._ended:

@@ -217,9 +217,7 @@ def test_bad_files_are_named_and_the_rest_load(tmp_path):
     (tmp_path / "readme.txt").write_text("not a demo, not globbed")
 
     result = load_episodes(tmp_path)
-    assert len(result) == 3 and [Path(e.path).name for e in result] == [
-        f"episode_{i:06d}.mcap" for i in range(3)
-    ]
+    assert len(result) == 3 and [Path(e.path).name for e in result] == [f"episode_{i:06d}.mcap" for i in range(3)]
     reasons = {Path(p).name: why for p, why in result.errors}
     assert set(reasons) == {"notmcap.mcap", "empty.mcap", "truncated.mcap", "damaged.mcap", "foreign.mcap"}
     assert "not an MCAP file" in reasons["notmcap.mcap"]

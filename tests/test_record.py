@@ -356,10 +356,7 @@ def test_source_with_its_own_episodes(tmp_path):
     assert res.kept == 2
     a, b = load_episodes(res.out_dir)
     assert a.metadata["seed"] == 123 and a.metadata["source_episode"] == 0
-    assert (
-        a.metadata["initial_quat"] == seeded["initial_quat"]
-        and a.metadata["goal_quat"] == seeded["goal_quat"]
-    )
+    assert a.metadata["initial_quat"] == seeded["initial_quat"] and a.metadata["goal_quat"] == seeded["goal_quat"]
     env.reset(seed=123)
     assert np.array_equal(a.observations[0], env._obs()["observation"])  # seed-only reset: same noise
     assert len(b) == 40 and b.metadata["seed"] == 5
@@ -415,9 +412,7 @@ def test_cli_input_errors_are_one_line(tmp_path):
         return err
 
     out = ("--out", tmp_path / "o", "--env", FAKE_ENV)
-    assert "input file not found" in one_line_error(
-        "--source", "joints", "--input", tmp_path / "no.csv", *out
-    )
+    assert "input file not found" in one_line_error("--source", "joints", "--input", tmp_path / "no.csv", *out)
     assert "needs --input" in one_line_error("--source", "joints", *out)
     assert "takes no --input" in one_line_error("--source", "test-holds", "--input", tmp_path / "x", *out)
     bad = tmp_path / "nan.csv"
@@ -516,17 +511,13 @@ def test_real_env_round_trip(tmp_path):
     from teleop.record import export_joint_stream
 
     ident = [1.0, 0.0, 0.0, 0.0]
-    plan = [
-        {"episode": i, "seed": i, "initial_quat": ident, "goal_quat": ident, "length": 25} for i in range(2)
-    ]
+    plan = [{"episode": i, "seed": i, "initial_quat": ident, "goal_quat": ident, "length": 25} for i in range(2)]
     env_id = "ShadowHandBlockRotateZ-v0"
     common = {"env_id": env_id, "episodes": None, "progress": False}
     first = record(RecordConfig("test-rest", tmp_path / "a", source_kwargs={"plan": plan}, **common))
     assert first.kept == 2, first.rejection_reasons
     export_joint_stream(first.out_dir, tmp_path / "j.csv")
-    again = record(
-        RecordConfig("joints", tmp_path / "b", source_kwargs={"path": tmp_path / "j.csv"}, **common)
-    )
+    again = record(RecordConfig("joints", tmp_path / "b", source_kwargs={"path": tmp_path / "j.csv"}, **common))
     assert again.kept == 2
     for a, b in zip(first.paths, again.paths, strict=True):
         assert step_bytes(a) == step_bytes(b)

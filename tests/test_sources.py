@@ -118,9 +118,7 @@ def test_unknown_source_lists_the_available_ones():
 # ----------------------------------------------------------------------------------- leap-replay
 def test_replay_holds_the_last_pose_where_the_hand_is_missing(tmp_path):
     frames = load_recording(FIXTURES / "grasp-0.1.json.lz").frames[:20]
-    frames = [
-        HandFrame(f.timestamp_us, () if 5 <= i < 9 else f.hands, f.frame_id) for i, f in enumerate(frames)
-    ]
+    frames = [HandFrame(f.timestamp_us, () if 5 <= i < 9 else f.hands, f.frame_id) for i, f in enumerate(frames)]
     p = write_stream(tmp_path / "gap.jsonl", frames)
     with make_source("leap-replay", path=p) as src:
         out = list(iter(src.read, None))
@@ -256,9 +254,7 @@ def test_joint_stream_of_actuators_expands_the_coupling(tmp_path):
     s = read_joint_stream(p)
     assert s.joints_in_file == 20 and s.positions.shape == (5, N_JOINTS) and s.episodes is None
     for f in ("FF", "MF", "RF", "LF"):
-        np.testing.assert_array_equal(
-            s.positions[:, JOINT_INDEX[f + "J0"]], s.positions[:, JOINT_INDEX[f + "J1"]]
-        )
+        np.testing.assert_array_equal(s.positions[:, JOINT_INDEX[f + "J0"]], s.positions[:, JOINT_INDEX[f + "J1"]])
     np.testing.assert_array_equal(s.positions[:, JOINT_INDEX["THJ0"]], vals[:, ACTUATOR_NAMES.index("THJ0")])
 
 

@@ -11,14 +11,10 @@ from teleop.retarget import DEFAULT_ALPHA, retarget_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "file", help="Leap recording: leapjs-playback .json.lz / .json, or a leap-live capture"
-    )
+    parser.add_argument("file", help="Leap recording: leapjs-playback .json.lz / .json, or a leap-live capture")
     parser.add_argument("--out", required=True, help="joint-stream file to write (.csv or .jsonl)")
     parser.add_argument("--hand", choices=("right", "left"), default="right", help="the hand that drives")
-    parser.add_argument(
-        "--alpha", type=float, default=DEFAULT_ALPHA, help="low-pass factor at 100 Hz (1: off)"
-    )
+    parser.add_argument("--alpha", type=float, default=DEFAULT_ALPHA, help="low-pass factor at 100 Hz (1: off)")
     parser.add_argument(
         "--calibrate-frames", type=int, default=0, help="take the first N frames as the neutral (flat) pose"
     )
