@@ -202,46 +202,16 @@ def test_config_presets_and_overrides():
 
 # -- CLI ------------------------------------------------------------------------------------------------
 def test_cli_train_evaluate_compare(tmp_path, capsys):
+    def train(out, *extra):
+        return main(["train", "--algo", "ddpg-her", "--env", ENV, "--out", str(out), "--preset", "smoke",
+                     *extra, "--quiet"])  # fmt: skip
+
     runs = []
     for seed in (0, 1):
         out = tmp_path / f"ddpg-{seed}"
-        rc = main(
-            [
-                "train",
-                "--algo",
-                "ddpg-her",
-                "--env",
-                ENV,
-                "--out",
-                str(out),
-                "--preset",
-                "smoke",
-                "--seed",
-                str(seed),
-                "--epochs",
-                "1",
-                "--quiet",
-            ]
-        )
-        assert rc == 0 and (out / "checkpoint.pt").exists()
+        assert train(out, "--seed", str(seed), "--epochs", "1") == 0 and (out / "checkpoint.pt").exists()
         runs.append(str(out))
-    rc = main(
-        [
-            "train",
-            "--algo",
-            "ddpg-her",
-            "--env",
-            ENV,
-            "--out",
-            runs[0],
-            "--preset",
-            "smoke",
-            "--epochs",
-            "2",
-            "--resume",
-            "--quiet",
-        ]
-    )
+    rc = train(runs[0], "--epochs", "2", "--resume")
     assert rc == 0 and len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 2
     rc = main(["train", "--algo", "ddpg-her", "--env", ENV, "--out", runs[0], "--resume", "--quiet"])
     assert rc == 0 and len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 2  # finished
