@@ -6,12 +6,14 @@ grid of the group's shortest run (np.interp, so groups with different logging st
 
 from __future__ import annotations
 
+import csv
+import io
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from learner.trainer import read_config, read_metrics
+from learner.trainer import atomic_write, read_config, read_metrics
 
 
 def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
@@ -69,8 +71,6 @@ def format_table(table: list[dict]) -> str:
 
 
 def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
-    import csv
-
     import matplotlib
 
     matplotlib.use("Agg")
@@ -91,23 +91,15 @@ def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
         ax.legend(fontsize=8)
     fig.tight_layout()
     plot = out / "compare.png"
-    fig.savefig(plot)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     plt.close(fig)
-    with open(out / "summary.csv", "w", newline="") as f:
-        keys = [
-            "env_id",
-            "algo",
-            "seeds",
-            "env_steps",
-            "final_mean",
-            "final_std",
-            "best_mean",
-            "steps_to_0.5",
-            "at_25%",
-            "at_50%",
-            "wall_time_s",
-        ]
-        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
-        w.writeheader()
-        w.writerows(table)
+    atomic_write(plot, buf.getvalue())
+    keys = ["env_id", "algo", "seeds", "env_steps", "final_mean", "final_std", "best_mean", "steps_to_0.5",
+            "at_25%", "at_50%", "wall_time_s"]  # fmt: skip
+    text = io.StringIO()
+    w = csv.DictWriter(text, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(table)
+    atomic_write(out / "summary.csv", text.getvalue().encode())
     return table, plot
