@@ -1,0 +1,72 @@
+"""Runs side by side at fixed env-step marks: the markdown table of docs/results.md's comparisons.
+
+    python scripts/compare_marks.py RUN_DIR [RUN_DIR ...] --every 100000 [--levels 0.2 0.5] [--upto STEPS]
+
+One row per run: test success at every multiple of `--every` env steps that the run logged, then the first
+env-step count where success reached each `--levels` value in two consecutive evaluations (one evaluation
+of 100 episodes is ±0.05 at these rates, so a single lucky one does not count), and R_E's size and the
+discriminator's expert accuracy at the last row. `--upto` cuts every run at the same budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from learner.trainer import read_config, read_metrics  # noqa: E402
+
+NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
+
+
+def first_sustained(steps: list[int], success: list[float], level: float) -> int | None:
+    """First step whose evaluation and the next both reach `level` (the last evaluation alone counts at the end)."""
+    for i, (s, y) in enumerate(zip(steps, success, strict=True)):
+        nxt = success[i + 1] if i + 1 < len(success) else y
+        if y >= level and nxt >= level:
+            return s
+    return None
+
+
+def row_cells(run_dir: str, every: int, marks: list[int], levels: list[float], upto: int | None) -> list[str]:
+    cfg, rows = read_config(run_dir), read_metrics(run_dir)
+    rows = [r for r in rows if upto is None or int(r["env_steps"]) <= upto]
+    steps = [int(r["env_steps"]) for r in rows]
+    success = [float(r["success_rate"]) for r in rows]
+    at = dict(zip(steps, success, strict=True))
+    cells = [NAMES.get(cfg.algo, cfg.algo), f"{cfg.seed}", f"{steps[-1]:,}" if steps else "-"]
+    cells += [f"{at[m]:.2f}" if m in at else "" for m in marks]
+    for level in levels:
+        hit = first_sustained(steps, success, level)
+        cells.append("-" if hit is None else f"{hit:,}")
+    last = rows[-1] if rows else {}
+    cells.append(last.get("expert_buffer_episodes") or "-")
+    acc = last.get("disc_expert_acc") or ""
+    cells.append(f"{float(acc):.3f}" if acc else "-")
+    return cells
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("--every", type=int, default=100_000, help="env steps between the table's columns")
+    ap.add_argument("--levels", type=float, nargs="*", default=[0.2, 0.5])
+    ap.add_argument("--upto", type=int, default=None, help="cut every run at this many env steps")
+    args = ap.parse_args(argv)
+    longest = max(int(r["env_steps"]) for d in args.runs for r in read_metrics(d))
+    if args.upto is not None:
+        longest = min(longest, args.upto)
+    marks = list(range(args.every, longest + 1, args.every))
+    head = ["method", "seed", "env steps"] + [f"@{m // 1000}k" for m in marks]
+    head += [f"first >= {lv:g} (twice)" for lv in args.levels] + ["R_E episodes", "D expert acc"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for d in args.runs:
+        print("| " + " | ".join(row_cells(d, args.every, marks, args.levels, args.upto)) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
