@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.trainer import atomic_write, read_config, read_metrics
+from learner.trainer import atomic_write, read_config, read_metrics, save_figure
 
 
 def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
@@ -91,10 +91,7 @@ def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
         ax.legend(fontsize=8)
     fig.tight_layout()
     plot = out / "compare.png"
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write(plot, buf.getvalue())
+    save_figure(fig, plot)
     keys = ["env_id", "algo", "seeds", "env_steps", "final_mean", "final_std", "best_mean", "steps_to_0.5",
             "at_25%", "at_50%", "wall_time_s"]  # fmt: skip
     text = io.StringIO()

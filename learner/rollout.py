@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -130,5 +130,4 @@ def seeded_episodes(envs, horizon: int, policy, rng: np.random.Generator, max_ep
 
 def concat_batches(parts: list[EpisodeBatch]) -> EpisodeBatch:
     """One batch from several, episodes in order."""
-    fields = ("obs", "ag", "g", "u", "rewards", "successes")
-    return EpisodeBatch(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields))
+    return EpisodeBatch(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(EpisodeBatch)))

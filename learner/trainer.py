@@ -106,6 +106,16 @@ def atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def save_figure(fig, path: Path) -> None:
+    """A matplotlib figure as PNG, written atomically, and closed."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write(Path(path), buf.getvalue())
+
+
 def _atomic_torch_save(obj: dict, path: Path) -> None:
     tmp = path.with_name(path.name + ".partial")
     torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
@@ -550,10 +560,7 @@ def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
     ax.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".partial.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path)
 
 
 def read_snapshot(run_dir, epoch: int) -> dict:

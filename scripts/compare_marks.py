@@ -12,11 +12,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from learner.trainer import read_config, read_metrics  # noqa: E402
+from learner.trainer import read_config, read_metrics
 
 NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
 
@@ -30,9 +27,7 @@ def first_sustained(steps: list[int], success: list[float], level: float) -> int
     return None
 
 
-def row_cells(run_dir: str, every: int, marks: list[int], levels: list[float], upto: int | None) -> list[str]:
-    cfg, rows = read_config(run_dir), read_metrics(run_dir)
-    rows = [r for r in rows if upto is None or int(r["env_steps"]) <= upto]
+def row_cells(cfg, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
     steps = [int(r["env_steps"]) for r in rows]
     success = [float(r["success_rate"]) for r in rows]
     at = dict(zip(steps, success, strict=True))
@@ -55,16 +50,16 @@ def main(argv=None) -> int:
     ap.add_argument("--levels", type=float, nargs="*", default=[0.2, 0.5])
     ap.add_argument("--upto", type=int, default=None, help="cut every run at this many env steps")
     args = ap.parse_args(argv)
-    longest = max(int(r["env_steps"]) for d in args.runs for r in read_metrics(d))
-    if args.upto is not None:
-        longest = min(longest, args.upto)
+    runs = [(read_config(d), [r for r in read_metrics(d) if args.upto is None or int(r["env_steps"]) <= args.upto])
+            for d in args.runs]  # fmt: skip
+    longest = max(int(r["env_steps"]) for _, rows in runs for r in rows)
     marks = list(range(args.every, longest + 1, args.every))
     head = ["method", "seed", "env steps"] + [f"@{m // 1000}k" for m in marks]
     head += [f"first >= {lv:g} (twice)" for lv in args.levels] + ["R_E episodes", "D expert acc"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    for d in args.runs:
-        print("| " + " | ".join(row_cells(d, args.every, marks, args.levels, args.upto)) + " |")
+    for cfg, rows in runs:
+        print("| " + " | ".join(row_cells(cfg, rows, marks, args.levels)) + " |")
     return 0
 
 

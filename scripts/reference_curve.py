@@ -12,7 +12,6 @@ a learner at that level has learned nothing yet.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -50,7 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-episodes", type=int, default=200, help="episodes for the zero-action floor (0: skip)")
     args = ap.parse_args(argv)
 
-    from learner.trainer import read_config, read_metrics
+    from learner.trainer import read_config, read_metrics, save_figure
 
     cfg, rows = read_config(args.run_dir), read_metrics(args.run_dir)
     steps_per_paper_epoch = 50 * 40 * (int(rows[0]["env_steps"]) // (cfg.n_cycles * cfg.episodes_per_cycle))
@@ -77,9 +76,7 @@ def main(argv=None) -> int:
     fig.tight_layout()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".partial.png")
-    fig.savefig(tmp)
-    os.replace(tmp, out)
+    save_figure(fig, out)
 
     print(f"{'paper epoch':>11} {'env steps':>10} {'success':>8} {'wall s':>8}")
     for e, r in zip(epochs, rows, strict=True):
