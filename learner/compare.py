@@ -1,7 +1,8 @@
 """Comparing runs: success against env steps, mean and spread over seeds, one line per algorithm.
 
-Runs are grouped by (env id, algorithm) from their config.json; seeds of a group are put on the env-step
-grid of the group's shortest run (np.interp, so groups with different logging still line up).
+Runs are grouped by (env id, algorithm) from their config.json; the seeds of a group are put on one env-step
+grid (np.interp): every step any of them logged, over the span all of them cover, so seeds logged at
+different intervals still line up and no seed's curve is carried past its last evaluation.
 """
 
 from __future__ import annotations
@@ -32,10 +33,17 @@ def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, n
     return dict(groups)
 
 
+def common_grid(step_arrays) -> np.ndarray:
+    """The union of the runs' logged steps within [latest first step, earliest last step]."""
+    lo, hi = max(s[0] for s in step_arrays), min(s[-1] for s in step_arrays)
+    grid = np.unique(np.concatenate(step_arrays))
+    return grid[(grid >= lo) & (grid <= hi)]
+
+
 def summarize(groups) -> list[dict]:
     table = []
     for (env_id, algo), runs in sorted(groups.items()):
-        grid = min((r[1] for r in runs), key=len)
+        grid = common_grid([r[1] for r in runs])
         curves = np.stack([np.interp(grid, s, y) for _, s, y, _ in runs])
         mean = curves.mean(axis=0)
         reach = np.flatnonzero(mean >= 0.5)

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from learner.buffer import EpisodeBuffer
+from learner.compare import summarize
 from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import gail_reward
 from learner.envs import C_COMB_DEFAULT, env_info, goal_spec_from_env, make_env
@@ -388,3 +389,16 @@ def test_expert_share_of_the_policy_batch():
     assert expert_fraction(0.1, 0.5, "union", 300, 700) == 0.3
     assert expert_fraction(0.1, 0.5, "none", 300, 700) == 0.1
     assert expert_fraction(0.5, 0.5, "blend", 0, 700) == 0.0  # no R_E: nothing from it
+
+
+def test_compare_grid_spans_what_every_seed_covers():
+    # seed 0 logged every 100k to 1.4M, seed 1 every 20k to 1M (the FetchPush comparison's mix)
+    a = np.arange(1, 15) * 100_000.0
+    b = np.arange(1, 51) * 20_000.0
+    groups = {("E", "ddpg-her"): [(0, a, a / 2e6, 1.0), (1, b, b / 1e6, 1.0)]}
+    (t,) = summarize(groups)
+    assert t["grid"][0] == 100_000 and t["grid"][-1] == 1_000_000 and t["env_steps"] == 1_000_000
+    assert 520_000 in t["grid"]  # seed 1's finer points are kept
+    i = list(t["grid"]).index(500_000)
+    assert t["mean"][i] == pytest.approx((0.25 + 0.5) / 2)
+    assert t["final_mean"] == pytest.approx((0.5 + 1.0) / 2)  # seed 0 read at 1M, not at its own 1.4M end
