@@ -5,13 +5,15 @@
 One row per run: test success at every multiple of `--every` env steps that the run logged, then the first
 env-step count where success reached each `--levels` value in two consecutive evaluations (one evaluation
 of 100 episodes is ±0.05 at these rates, so a single lucky one does not count), and R_E's size and the
-discriminator's expert accuracy at the last row. `--upto` cuts every run at the same budget.
+discriminator's expert accuracy at the last row. `--upto` cuts every run at the same budget. A method with
+several seeds gets a mean row as well, over the steps every one of its seeds logged.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections import defaultdict
 
 from learner.trainer import read_config, read_metrics
 
@@ -27,20 +29,37 @@ def first_sustained(steps: list[int], success: list[float], level: float) -> int
     return None
 
 
-def row_cells(cfg, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
-    steps = [int(r["env_steps"]) for r in rows]
-    success = [float(r["success_rate"]) for r in rows]
-    at = dict(zip(steps, success, strict=True))
-    cells = [NAMES.get(cfg.algo, cfg.algo), f"{cfg.seed}", f"{steps[-1]:,}" if steps else "-"]
+def curve_cells(name: str, seed: str, at: dict[int, float], marks: list[int], levels: list[float]) -> list[str]:
+    steps = sorted(at)
+    success = [at[s] for s in steps]
+    cells = [name, seed, f"{steps[-1]:,}" if steps else "-"]
     cells += [f"{at[m]:.2f}" if m in at else "" for m in marks]
     for level in levels:
         hit = first_sustained(steps, success, level)
         cells.append("-" if hit is None else f"{hit:,}")
+    return cells
+
+
+def success_at(rows: list[dict]) -> dict[int, float]:
+    return {int(r["env_steps"]): float(r["success_rate"]) for r in rows}
+
+
+def row_cells(cfg, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
+    cells = curve_cells(NAMES.get(cfg.algo, cfg.algo), f"{cfg.seed}", success_at(rows), marks, levels)
     last = rows[-1] if rows else {}
     cells.append(last.get("expert_buffer_episodes") or "-")
     acc = last.get("disc_expert_acc") or ""
     cells.append(f"{float(acc):.3f}" if acc else "-")
     return cells
+
+
+def mean_cells(algo: str, seed_rows: list[list[dict]], marks: list[int], levels: list[float]) -> list[str]:
+    """The seeds' mean success at the steps all of them logged (a seed logged every 100k limits it to those)."""
+    curves = [success_at(rows) for rows in seed_rows]
+    common = set.intersection(*(set(c) for c in curves))
+    mean = {s: sum(c[s] for c in curves) / len(curves) for s in common}
+    name = f"{NAMES.get(algo, algo)} (mean)"
+    return curve_cells(name, f"{len(curves)} seeds", mean, marks, levels) + ["", ""]
 
 
 def main(argv=None) -> int:
@@ -58,8 +77,13 @@ def main(argv=None) -> int:
     head += [f"first >= {lv:g} (twice)" for lv in args.levels] + ["R_E episodes", "D expert acc"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
+    by_algo = defaultdict(list)
     for cfg, rows in runs:
         print("| " + " | ".join(row_cells(cfg, rows, marks, args.levels)) + " |")
+        by_algo[cfg.algo].append(rows)
+    for algo, seed_rows in by_algo.items():
+        if len(seed_rows) > 1:
+            print("| " + " | ".join(mean_cells(algo, seed_rows, marks, args.levels)) + " |")
     return 0
 
 
