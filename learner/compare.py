@@ -1,8 +1,12 @@
-"""Comparing runs: success against env steps, mean and spread over seeds, one line per algorithm.
+"""Comparing runs: success against env steps, mean and spread over seeds, one line per configuration.
 
-Runs are grouped by (env id, algorithm) from their config.json; the seeds of a group are put on one env-step
-grid (np.interp): every step any of them logged, over the span all of them cover, so seeds logged at
-different intervals still line up and no seed's curve is carried past its last evaluation.
+Runs are grouped by env id, algorithm and whatever else of their config.json differs between runs of that
+algorithm (a Goal-SAGAIL run with `trivial_return=-2` is its own line, labelled so, not a third seed of the
+default), leaving out what does not change the learning: the seed, folder, thread count, the epoch budget,
+and, for DDPG+HER, which anneals nothing, the cycles an epoch (its logging interval; annealing runs read
+their schedules per epoch, so for them it is a setting). The seeds of a group are put on one env-step grid
+(np.interp): every step any of them logged, over the span all of them cover, so seeds logged at different
+intervals still line up and no seed's curve is carried past its last evaluation.
 """
 
 from __future__ import annotations
@@ -16,11 +20,28 @@ import numpy as np
 
 from learner.trainer import atomic_write, read_config, read_metrics, save_figure
 
+# config fields that say how a run was run, not what it learns; compared runs may differ in them freely
+RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "progress", "device", "extra"})
+SCHEDULE_ONLY = frozenset({"n_cycles", "anneal_epochs"})  # for a run that anneals nothing: when it evaluates
+
+
+def variant_labels(configs: list) -> list[str]:
+    """Each run's line label: its algorithm plus the settings in which runs of that algorithm differ."""
+    dicts = [c.to_dict() for c in configs]
+    labels = []
+    for c, d in zip(configs, dicts, strict=True):
+        same = [e for e, o in zip(dicts, configs, strict=True) if (o.env_id, o.algo) == (c.env_id, c.algo)]
+        ignore = RUN_ONLY | (SCHEDULE_ONLY if c.algo == "ddpg-her" else frozenset())
+        differ = sorted(k for k in d if k not in ignore and any(e[k] != d[k] for e in same))
+        labels.append(c.algo + (f" ({', '.join(f'{k}={d[k]}' for k in differ)})" if differ else ""))
+    return labels
+
 
 def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
+    """(env id, line label) -> [(seed, env steps, success, wall time)] over the given run folders."""
     groups = defaultdict(list)
-    for d in run_dirs:
-        cfg = read_config(d)
+    configs = [read_config(d) for d in run_dirs]
+    for d, cfg, label in zip(run_dirs, configs, variant_labels(configs), strict=True):
         if not (Path(d) / "metrics.csv").exists():
             raise FileNotFoundError(f"{d} has no metrics.csv (has it finished an epoch?)")
         rows = read_metrics(d)
@@ -29,7 +50,7 @@ def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, n
         steps = np.array([float(r["env_steps"]) for r in rows])
         success = np.array([float(r["success_rate"]) for r in rows])
         wall = float(rows[-1].get("wall_time_s") or "nan")
-        groups[(cfg.env_id, cfg.algo)].append((cfg.seed, steps, success, wall))
+        groups[(cfg.env_id, label)].append((cfg.seed, steps, success, wall))
     return dict(groups)
 
 

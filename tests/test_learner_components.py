@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from learner.buffer import EpisodeBuffer
-from learner.compare import summarize
+from learner.compare import summarize, variant_labels
+from learner.config import TrainConfig
 from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import gail_reward
 from learner.envs import C_COMB_DEFAULT, env_info, goal_spec_from_env, make_env
@@ -402,3 +403,19 @@ def test_compare_grid_spans_what_every_seed_covers():
     i = list(t["grid"]).index(500_000)
     assert t["mean"][i] == pytest.approx((0.25 + 0.5) / 2)
     assert t["final_mean"] == pytest.approx((0.5 + 1.0) / 2)  # seed 0 read at 1M, not at its own 1.4M end
+
+
+def test_compare_lines_split_by_settings_that_change_learning():
+    runs = [
+        TrainConfig(algo="goal-sagail", seed=0, out="a", torch_threads=2),
+        TrainConfig(algo="goal-sagail", seed=1, out="b", epochs=14),
+        TrainConfig(algo="goal-sagail", seed=0, trivial_return=-2.0),
+        TrainConfig(algo="ddpg-her", seed=0, n_cycles=50),
+        TrainConfig(algo="ddpg-her", seed=1, n_cycles=10, anneal_epochs=65),  # logs more often: same learner
+        TrainConfig(algo="goal-gail", seed=0, n_cycles=50),
+        TrainConfig(algo="goal-gail", seed=1, n_cycles=10),  # its annealing is read per epoch: another schedule
+    ]
+    assert variant_labels(runs) == [
+        "goal-sagail (trivial_return=None)", "goal-sagail (trivial_return=None)", "goal-sagail (trivial_return=-2.0)",
+        "ddpg-her", "ddpg-her", "goal-gail (n_cycles=50)", "goal-gail (n_cycles=10)",
+    ]  # fmt: skip
