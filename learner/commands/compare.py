@@ -1,4 +1,4 @@
-"""`sagail compare`: learning curves of several runs (mean and spread over seeds) and a table."""
+"""`sagail compare`: learning curves of several runs (mean and spread over seeds, a line per configuration)."""
 
 from __future__ import annotations
 
