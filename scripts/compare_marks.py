@@ -6,7 +6,8 @@ One row per run: test success at every multiple of `--every` env steps that the 
 env-step count where success reached each `--levels` value in two consecutive evaluations (one evaluation
 of 100 episodes is ±0.05 at these rates, so a single lucky one does not count), and R_E's size and the
 discriminator's expert accuracy at the last row. `--upto` cuts every run at the same budget. A method with
-several seeds gets a mean row as well, over the steps every one of its seeds logged.
+several seeds gets a mean row as well, over the steps all its seeds logged (runs are grouped into methods
+as `sagail compare` groups them into lines).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import sys
 from collections import defaultdict
 
+from learner.compare import variant_labels
 from learner.trainer import read_config, read_metrics
 
 NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
@@ -44,8 +46,13 @@ def success_at(rows: list[dict]) -> dict[int, float]:
     return {int(r["env_steps"]): float(r["success_rate"]) for r in rows}
 
 
-def row_cells(cfg, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
-    cells = curve_cells(NAMES.get(cfg.algo, cfg.algo), f"{cfg.seed}", success_at(rows), marks, levels)
+def display(label: str) -> str:
+    algo, _, settings = label.partition(" ")
+    return f"{NAMES.get(algo, algo)} {settings}".strip()
+
+
+def row_cells(cfg, label: str, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
+    cells = curve_cells(display(label), f"{cfg.seed}", success_at(rows), marks, levels)
     last = rows[-1] if rows else {}
     cells.append(last.get("expert_buffer_episodes") or "-")
     acc = last.get("disc_expert_acc") or ""
@@ -53,12 +60,12 @@ def row_cells(cfg, rows: list[dict], marks: list[int], levels: list[float]) -> l
     return cells
 
 
-def mean_cells(algo: str, seed_rows: list[list[dict]], marks: list[int], levels: list[float]) -> list[str]:
+def mean_cells(label: str, seed_rows: list[list[dict]], marks: list[int], levels: list[float]) -> list[str]:
     """The seeds' mean success at the steps all of them logged (a seed logged every 100k limits it to those)."""
     curves = [success_at(rows) for rows in seed_rows]
     common = set.intersection(*(set(c) for c in curves))
     mean = {s: sum(c[s] for c in curves) / len(curves) for s in common}
-    name = f"{NAMES.get(algo, algo)} (mean)"
+    name = f"{display(label)} (mean)"
     return curve_cells(name, f"{len(curves)} seeds", mean, marks, levels) + ["", ""]
 
 
@@ -77,13 +84,13 @@ def main(argv=None) -> int:
     head += [f"first >= {lv:g} (twice)" for lv in args.levels] + ["R_E episodes", "D expert acc"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    by_algo = defaultdict(list)
-    for cfg, rows in runs:
-        print("| " + " | ".join(row_cells(cfg, rows, marks, args.levels)) + " |")
-        by_algo[cfg.algo].append(rows)
-    for algo, seed_rows in by_algo.items():
+    by_label = defaultdict(list)
+    for (cfg, rows), label in zip(runs, variant_labels([cfg for cfg, _ in runs]), strict=True):
+        print("| " + " | ".join(row_cells(cfg, label, rows, marks, args.levels)) + " |")
+        by_label[label].append(rows)
+    for label, seed_rows in by_label.items():
         if len(seed_rows) > 1:
-            print("| " + " | ".join(mean_cells(algo, seed_rows, marks, args.levels)) + " |")
+            print("| " + " | ".join(mean_cells(label, seed_rows, marks, args.levels)) + " |")
     return 0
 
 
