@@ -66,7 +66,8 @@ def test_run_folder_contract(tmp_path, demos):
     for row in rows:  # where the epoch's time went: the phases are parts of it
         phases = [float(row[c]) for c in PHASE_COLUMNS]
         assert all(t >= 0 for t in phases) and float(row["time_disc_s"]) > 0  # a GAIL run trains D
-        assert sum(phases) <= float(row["epoch_time_s"]) + 1e-3
+        # metrics.csv keeps times to the ms: each rounded phase and the rounded total may be 0.5 ms off
+        assert sum(phases) <= float(row["epoch_time_s"]) + 5e-4 * (len(phases) + 1) + 1e-9
 
 
 def test_policy_snapshots_and_expert_demos_from_an_epoch(tmp_path, demos):
