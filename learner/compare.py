@@ -25,16 +25,21 @@ RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "progr
 SCHEDULE_ONLY = frozenset({"n_cycles", "anneal_epochs"})  # for a run that anneals nothing: when it evaluates
 
 
-def variant_labels(configs: list) -> list[str]:
-    """Each run's line label: its algorithm plus the settings in which runs of that algorithm differ."""
+def variant_settings(configs: list) -> list[str]:
+    """Each run's "(k=v, ...)": the settings in which runs of its env and algorithm differ ("" when none)."""
     dicts = [c.to_dict() for c in configs]
-    labels = []
+    out = []
     for c, d in zip(configs, dicts, strict=True):
         same = [e for e, o in zip(dicts, configs, strict=True) if (o.env_id, o.algo) == (c.env_id, c.algo)]
         ignore = RUN_ONLY | (SCHEDULE_ONLY if c.algo == "ddpg-her" else frozenset())
         differ = sorted(k for k in d if k not in ignore and any(e[k] != d[k] for e in same))
-        labels.append(c.algo + (f" ({', '.join(f'{k}={d[k]}' for k in differ)})" if differ else ""))
-    return labels
+        out.append(f"({', '.join(f'{k}={d[k]}' for k in differ)})" if differ else "")
+    return out
+
+
+def variant_labels(configs: list) -> list[str]:
+    """Each run's line label: its algorithm plus the settings in which runs of that algorithm differ."""
+    return [f"{c.algo} {v}".strip() for c, v in zip(configs, variant_settings(configs), strict=True)]
 
 
 def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:

@@ -16,7 +16,7 @@ import argparse
 import sys
 from collections import defaultdict
 
-from learner.compare import variant_labels
+from learner.compare import variant_settings
 from learner.trainer import read_config, read_metrics
 
 NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
@@ -46,13 +46,8 @@ def success_at(rows: list[dict]) -> dict[int, float]:
     return {int(r["env_steps"]): float(r["success_rate"]) for r in rows}
 
 
-def display(label: str) -> str:
-    algo, _, settings = label.partition(" ")
-    return f"{NAMES.get(algo, algo)} {settings}".strip()
-
-
-def row_cells(cfg, label: str, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
-    cells = curve_cells(display(label), f"{cfg.seed}", success_at(rows), marks, levels)
+def row_cells(cfg, name: str, rows: list[dict], marks: list[int], levels: list[float]) -> list[str]:
+    cells = curve_cells(name, f"{cfg.seed}", success_at(rows), marks, levels)
     last = rows[-1] if rows else {}
     cells.append(last.get("expert_buffer_episodes") or "-")
     acc = last.get("disc_expert_acc") or ""
@@ -60,13 +55,12 @@ def row_cells(cfg, label: str, rows: list[dict], marks: list[int], levels: list[
     return cells
 
 
-def mean_cells(label: str, seed_rows: list[list[dict]], marks: list[int], levels: list[float]) -> list[str]:
+def mean_cells(name: str, seed_rows: list[list[dict]], marks: list[int], levels: list[float]) -> list[str]:
     """The seeds' mean success at the steps all of them logged (a seed logged every 100k limits it to those)."""
     curves = [success_at(rows) for rows in seed_rows]
     common = set.intersection(*(set(c) for c in curves))
     mean = {s: sum(c[s] for c in curves) / len(curves) for s in common}
-    name = f"{display(label)} (mean)"
-    return curve_cells(name, f"{len(curves)} seeds", mean, marks, levels) + ["", ""]
+    return curve_cells(f"{name} (mean)", f"{len(curves)} seeds", mean, marks, levels) + ["", ""]
 
 
 def main(argv=None) -> int:
@@ -84,13 +78,14 @@ def main(argv=None) -> int:
     head += [f"first >= {lv:g} (twice)" for lv in args.levels] + ["R_E episodes", "D expert acc"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    by_label = defaultdict(list)
-    for (cfg, rows), label in zip(runs, variant_labels([cfg for cfg, _ in runs]), strict=True):
-        print("| " + " | ".join(row_cells(cfg, label, rows, marks, args.levels)) + " |")
-        by_label[label].append(rows)
-    for label, seed_rows in by_label.items():
+    by_name = defaultdict(list)  # a method is a line of `sagail compare`: algorithm plus differing settings
+    for (cfg, rows), settings in zip(runs, variant_settings([cfg for cfg, _ in runs]), strict=True):
+        name = f"{NAMES.get(cfg.algo, cfg.algo)} {settings}".strip()
+        print("| " + " | ".join(row_cells(cfg, name, rows, marks, args.levels)) + " |")
+        by_name[name].append(rows)
+    for name, seed_rows in by_name.items():
         if len(seed_rows) > 1:
-            print("| " + " | ".join(mean_cells(label, seed_rows, marks, args.levels)) + " |")
+            print("| " + " | ".join(mean_cells(name, seed_rows, marks, args.levels)) + " |")
     return 0
 
 
