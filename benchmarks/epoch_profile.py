@@ -1,7 +1,7 @@
 """Wall time of one training epoch per method, and where it goes, at a given preset (default: the paper's).
 
     python benchmarks/epoch_profile.py --env FetchPush-v4 --demos recordings/fetchpush-expert-10 \
-        [--preset paper] [--cycles 3] [--threads 2] [--algos ddpg-her goal-sagail ...]
+        [--preset paper] [--cycles 3] [--threads 2] [--precision fp32|bf16] [--algos ddpg-her goal-sagail ...]
 
 Each method trains for `--cycles` cycles of its preset (one short epoch, with the preset's evaluation), so
 a paper epoch of 50 cycles is extrapolated as 50 x the median cycle plus the measured evaluation. The
@@ -80,7 +80,8 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,
-                         n_cycles=args.cycles, torch_threads=args.threads, progress=False)  # fmt: skip
+                         n_cycles=args.cycles, torch_threads=args.threads, precision=args.precision,
+                         progress=False)  # fmt: skip
         if algo != "ddpg-her":
             overrides["demos"] = args.demos
         cfg = make_config(args.preset, **overrides)
@@ -106,6 +107,7 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--cycles", type=int, default=3, help="cycles timed per method")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="the networks' (learner.networks)")
     ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -130,7 +132,7 @@ def main(argv=None) -> int:
         timers.restore()
 
     n = results[0]["full_cycles"]
-    print(f"\n{args.env}, preset {args.preset} ({n} cycles an epoch), {args.threads} torch threads; "
+    print(f"\n{args.env}, preset {args.preset} ({n} cycles an epoch), {args.threads} torch threads, {args.precision}; "
           f"seconds per epoch, extrapolated from {args.cycles} cycles")  # fmt: skip
     cols = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s")
     print(f"{'method':<12} {'epoch':>8} {'collect':>8} {'store':>7} {'disc':>7} {'policy':>8} {'eval':>6}")

@@ -56,6 +56,7 @@ class TrainConfig:
     # networks and DDPG (HER code values)
     hidden: int = 256
     layers: int = 4  # paper 4 x 256; authors' code 3 x 256
+    precision: str = "fp32"  # "bf16": hidden layers under bf16 autocast, faster on AMX CPUs (networks.MLP)
     gamma: float = 0.98
     polyak: float = 0.95
     lr_actor: float = 1e-3
@@ -102,6 +103,7 @@ class TrainConfig:
             "delta_schedule": ("linear", "success", "constant"),
             "expert_fraction_schedule": ("linear", "success", "constant"),
             "expert_fraction_floor": ("blend", "union", "none"), "device": ("cpu", "cuda", "auto"),
+            "precision": ("fp32", "bf16"),
         }  # fmt: skip
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -31,6 +31,7 @@ class DDPGParams:
     action_l2: float = 1.0
     hidden: int = 256
     layers: int = 4
+    precision: str = "fp32"  # "bf16": hidden layers under bf16 autocast (networks.MLP)
     q_lo: float = -1.0 / (1.0 - 0.98)
     q_hi: float = 0.0
     bc_loss: bool = False
@@ -62,8 +63,9 @@ class DDPG:
         self.p, self.device, self.max_u, self.act_dim = params, torch.device(device), max_u, act_dim
         self.o_norm = Normalizer(obs_dim, params.norm_eps, params.norm_clip, params.clip_obs)
         self.g_norm = Normalizer(goal_dim, params.norm_eps, params.norm_clip, params.clip_obs)
-        self.actor = Actor(obs_dim, goal_dim, act_dim, max_u, params.hidden, params.layers).to(self.device)
-        self.critic = QNetwork(obs_dim, goal_dim, act_dim, max_u, params.hidden, params.layers).to(self.device)
+        net = (params.hidden, params.layers, params.precision)
+        self.actor = Actor(obs_dim, goal_dim, act_dim, max_u, *net).to(self.device)
+        self.critic = QNetwork(obs_dim, goal_dim, act_dim, max_u, *net).to(self.device)
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_target = copy.deepcopy(self.critic)
         for p in (*self.actor_target.parameters(), *self.critic_target.parameters()):

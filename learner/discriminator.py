@@ -32,9 +32,9 @@ def gail_reward(r_env: np.ndarray, d: np.ndarray, delta: float, mix: str) -> np.
 
 class Discriminator:
     def __init__(self, obs_dim: int, goal_dim: int, act_dim: int, max_u: float, hidden=256, layers=4,
-                 lr: float = 1e-3, device: str = "cpu"):  # fmt: skip
+                 lr: float = 1e-3, device: str = "cpu", precision: str = "fp32"):  # fmt: skip
         self.device = torch.device(device)
-        self.net = QNetwork(obs_dim, goal_dim, act_dim, max_u, hidden, layers).to(self.device)
+        self.net = QNetwork(obs_dim, goal_dim, act_dim, max_u, hidden, layers, precision).to(self.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
 
     def _inputs(self, batch: Transitions, o_norm, g_norm):

@@ -206,13 +206,16 @@ class Trainer:
         q_hi = delta_max / (1.0 - cfg.gamma) if cfg.q_clip == "auto" else 0.0
         params = DDPGParams(
             gamma=cfg.gamma, polyak=cfg.polyak, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
-            action_l2=cfg.action_l2, hidden=cfg.hidden, layers=cfg.layers, q_lo=-1.0 / (1.0 - cfg.gamma),
-            q_hi=q_hi, bc_loss=cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "bc",
+            action_l2=cfg.action_l2, hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision,
+            q_lo=-1.0 / (1.0 - cfg.gamma), q_hi=q_hi, bc_loss=cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "bc",
             prm_loss_weight=cfg.prm_loss_weight, aux_loss_weight=cfg.aux_loss_weight, clip_obs=cfg.clip_obs,
             norm_clip=cfg.norm_clip,
         )  # fmt: skip
         self.agent = DDPG(*dims, info.max_u, params, device)
-        self.disc = Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device) if self.gail else None
+        self.disc = (
+            Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device, cfg.precision)
+            if self.gail else None
+        )  # fmt: skip
         anneal = cfg.anneal_epochs or cfg.epochs
         self.delta_schedule = Schedule(cfg.delta_schedule, cfg.delta_start, cfg.delta_end, anneal)
         self.fraction_schedule = Schedule(
@@ -581,7 +584,8 @@ def build_policy(run_dir, epoch: int | None = None) -> tuple[TrainConfig, EnvInf
         info = env_info(env, cfg.env_id)
     finally:
         env.close()
-    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, clip_obs=cfg.clip_obs, norm_clip=cfg.norm_clip)
+    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision, clip_obs=cfg.clip_obs,
+                        norm_clip=cfg.norm_clip)  # fmt: skip
     agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
     if epoch is None:
         agent.load_state_dict(state["agent"])

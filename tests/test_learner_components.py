@@ -14,6 +14,7 @@ from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import gail_reward
 from learner.envs import C_COMB_DEFAULT, env_info, goal_spec_from_env, make_env
 from learner.her import future_p, gather, her_indices, sample_her
+from learner.networks import MLP, QNetwork
 from learner.normalizer import Normalizer
 from learner.schedules import Schedule
 from learner.selection import Route, combined_distance, select_for_expert
@@ -329,6 +330,24 @@ def test_ddpg_update_with_bc_reports_q_filter():
     stats = agent.update(tr, tr.r, np.arange(32) < 16)
     assert {"train/critic_loss", "train/actor_loss", "train/bc_loss", "train/q_filter_pass"} <= set(stats)
     assert 0.0 <= stats["train/q_filter_pass"] <= 1.0
+
+
+def test_bf16_networks_keep_the_fp32_layout_and_outputs():
+    torch.manual_seed(0)
+    fp32 = QNetwork(25, 3, 4, 1.0, 256, 4)
+    bf16 = QNetwork(25, 3, 4, 1.0, 256, 4, precision="bf16")
+    assert fp32.state_dict().keys() == bf16.state_dict().keys()  # checkpoints load either way
+    bf16.load_state_dict(fp32.state_dict())
+    x = [torch.randn(512, n) for n in (25, 3, 4)]
+    with torch.no_grad():
+        q32, q16 = fp32(*x), bf16(*x)
+    assert q16.dtype == torch.float32 and all(p.dtype == torch.float32 for p in bf16.parameters())
+    assert not torch.equal(q16, q32)  # the hidden layers really ran in bf16
+    torch.testing.assert_close(q16, q32, rtol=0.0, atol=0.02 * float(q32.abs().max()))
+    bf16(*x).sum().backward()
+    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in bf16.parameters())
+    with pytest.raises(ValueError, match="precision='fp16' is not one of fp32, bf16"):
+        MLP(3, 1, precision="fp16")
 
 
 def test_gail_reward_mixes():

@@ -106,6 +106,14 @@ def test_same_seed_gives_identical_metrics(tmp_path, demos):
     assert _rows(tmp_path / "a") != _rows(tmp_path / "c")
 
 
+def test_bf16_runs_are_seeded_and_differ_from_fp32(tmp_path, demos):
+    for name in ("a", "b"):
+        train(_cfg(tmp_path, name, algo="goal-gail", seed=7, precision="bf16"), demos=demos)
+    train(_cfg(tmp_path, "fp32", algo="goal-gail", seed=7), demos=demos)
+    assert _rows(tmp_path / "a") == _rows(tmp_path / "b")
+    assert _rows(tmp_path / "a") != _rows(tmp_path / "fp32")
+
+
 @pytest.mark.parametrize("algo", ["goal-sagail", "ddpgfd-her"])
 def test_resume_matches_uninterrupted(tmp_path, demos, algo):
     train(_cfg(tmp_path, "full", algo=algo, epochs=3), demos=demos)
@@ -199,6 +207,9 @@ def test_config_presets_and_overrides():
         parse_override("nope=1")
     with pytest.raises(ValueError, match="not one of"):
         make_config("smoke", gail_mix="mul")
+    assert parse_override("precision=bf16") == ("precision", "bf16")
+    with pytest.raises(ValueError, match="precision='fp16' is not one of fp32, bf16"):
+        make_config("smoke", precision="fp16")
 
 
 # -- CLI ------------------------------------------------------------------------------------------------
