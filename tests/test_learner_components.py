@@ -438,3 +438,5 @@ def test_compare_lines_split_by_settings_that_change_learning():
         "goal-sagail (trivial_return=None)", "goal-sagail (trivial_return=None)", "goal-sagail (trivial_return=-2.0)",
         "ddpg-her", "ddpg-her", "goal-gail (n_cycles=50)", "goal-gail (n_cycles=10)",
     ]  # fmt: skip
+    mixed = [TrainConfig(algo="ddpg-her", seed=s, precision=p) for s, p in ((0, "fp32"), (1, "fp32"), (0, "bf16"))]
+    assert variant_labels(mixed) == ["ddpg-her (precision=fp32)"] * 2 + ["ddpg-her (precision=bf16)"]
