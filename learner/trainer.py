@@ -141,6 +141,13 @@ def read_checkpoint(run_dir: Path) -> dict:
     return _load_state(path, "checkpoint", "cannot resume: ")
 
 
+def _cpu_has_bf16() -> bool:
+    """AVX512-BF16 or AMX; torch only has private probes for it, so assume yes where they are missing."""
+    probes = [getattr(torch.cpu, n, None) for n in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    found = [p() for p in probes if p is not None]
+    return any(found) or not found
+
+
 class Trainer:
     def __init__(self, config: TrainConfig, demos=None, resume: bool = False):
         self.run_dir = Path(config.out)
@@ -157,6 +164,8 @@ class Trainer:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = device
+        if cfg.precision == "bf16" and device == "cpu" and not _cpu_has_bf16():
+            print("warning: precision=bf16 on a CPU without bf16 instructions runs slower than fp32", file=sys.stderr)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
 

@@ -64,7 +64,8 @@ def main(argv=None) -> int:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 3.4), dpi=110)
-    ax.plot(epochs, success, marker="o", ms=3, label=f"this learner, seed {cfg.seed} ({cfg.preset} preset)")
+    label = f"this learner, seed {cfg.seed} ({cfg.preset} preset, {cfg.precision})"
+    ax.plot(epochs, success, marker="o", ms=3, label=label)
     if published:
         ax.plot(*zip(*published, strict=True), "s", color="k", label="published single-process DDPG+HER")
     if floor is not None:

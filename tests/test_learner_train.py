@@ -114,6 +114,14 @@ def test_bf16_runs_are_seeded_and_differ_from_fp32(tmp_path, demos):
     assert _rows(tmp_path / "a") != _rows(tmp_path / "fp32")
 
 
+def test_bf16_warns_on_a_cpu_without_bf16(tmp_path, monkeypatch, capsys):
+    import learner.trainer
+
+    monkeypatch.setattr(learner.trainer, "_cpu_has_bf16", lambda: False)
+    Trainer(_cfg(tmp_path, "w", algo="ddpg-her", precision="bf16")).close()
+    assert "warning: precision=bf16 on a CPU without bf16 instructions" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("algo", ["goal-sagail", "ddpgfd-her"])
 def test_resume_matches_uninterrupted(tmp_path, demos, algo):
     train(_cfg(tmp_path, "full", algo=algo, epochs=3), demos=demos)

@@ -1,6 +1,6 @@
 """The shipped demo sets stay reproducible: the teleoperation set's command gives its first episode back,
-byte for byte, and its files re-simulate exactly with this version of the env; the FetchPush expert set
-loads, analyses as shipped, and re-runs in MuJoCo (when the gymrobotics extra is there)."""
+byte for byte, and its files re-simulate exactly with this version of the env; the Fetch expert sets
+load, analyse as shipped, and re-run in MuJoCo (when the gymrobotics extra is there)."""
 
 import importlib.util
 from pathlib import Path
@@ -37,31 +37,33 @@ def test_the_recording_command_reproduces_the_first_episode(tmp_path):
         assert read_messages(res.paths[0], topic) == read_messages(SET / "episode_000000.mcap", topic), topic
 
 
-FETCH_SET = SET.parent / "fetchpush-expert-10"
+EXPERT_SETS = {"fetchpush-expert-10": "FetchPush-v4", "fetchpickandplace-expert-10": "FetchPickAndPlace-v4"}
 
 
-def test_the_fetchpush_expert_set_loads_and_its_analysis_reproduces(tmp_path):
+@pytest.mark.parametrize("name", sorted(EXPERT_SETS))
+def test_the_expert_sets_load_and_their_analysis_reproduces(tmp_path, name):
     import json
 
     from teleop.analyze import analyze
 
-    loaded = load_episodes(FETCH_SET)
+    loaded = load_episodes(SET.parent / name)
     assert len(loaded.episodes) == 10 and not loaded.errors
-    assert {ep.metadata["env_id"] for ep in loaded.episodes} == {"FetchPush-v4"}
+    assert {ep.metadata["env_id"] for ep in loaded.episodes} == {EXPERT_SETS[name]}
     assert all(ep.successes[-1] for ep in loaded.episodes)  # only successful rollouts were kept
-    got = analyze([FETCH_SET], tmp_path, plot=False)
-    shipped = json.loads((SET.parent / "fetchpush-expert-10-analysis" / "summary.json").read_text())
+    got = analyze([SET.parent / name], tmp_path, plot=False)
+    shipped = json.loads((SET.parent / f"{name}-analysis" / "summary.json").read_text())
     for key in ("episodes", "goal_family", "goal_distance_counts", "mean_time_at_goal_fraction", "mean_longest_hold"):
         assert got[key] == shipped[key], key
 
 
 @pytest.mark.skipif(importlib.util.find_spec("gymnasium_robotics") is None, reason="gymrobotics extra absent")
-def test_the_fetchpush_demos_are_real_rollouts_of_the_env():
+@pytest.mark.parametrize("name", sorted(EXPERT_SETS))
+def test_the_expert_demos_are_real_rollouts_of_the_env(name):
     """Re-running a demo's actions from its seed gives its observations back: the files are what the env did."""
     from learner.envs import make_env
 
-    ep = load_episodes([sorted(FETCH_SET.glob("*.mcap"))[0]]).episodes[0]
-    env = make_env("FetchPush-v4")
+    ep = load_episodes([sorted((SET.parent / name).glob("*.mcap"))[0]]).episodes[0]
+    env = make_env(EXPERT_SETS[name])
     try:
         obs, _ = env.reset(seed=int(ep.metadata["seed"]))
         observations = [obs["observation"]]
