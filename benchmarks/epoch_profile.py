@@ -1,7 +1,8 @@
 """Wall time of one training epoch per method, and where it goes, at a given preset (default: the paper's).
 
     python benchmarks/epoch_profile.py --env FetchPush-v4 --demos recordings/fetchpush-expert-10 \
-        [--preset paper] [--cycles 3] [--threads 2] [--precision fp32|bf16] [--algos ddpg-her goal-sagail ...]
+        [--preset paper] [--cycles 3] [--threads 2] [--precision fp32|bf16] [--env-workers 0|2]
+        [--algos ddpg-her goal-sagail ...]
 
 Each method trains for `--cycles` cycles of its preset (one short epoch, with the preset's evaluation), so
 a paper epoch of 50 cycles is extrapolated as 50 x the median cycle plus the measured evaluation. The
@@ -81,14 +82,14 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,
                          n_cycles=args.cycles, torch_threads=args.threads, precision=args.precision,
-                         progress=False)  # fmt: skip
+                         env_workers=args.env_workers, progress=False)  # fmt: skip
         if algo != "ddpg-her":
             overrides["demos"] = args.demos
         cfg = make_config(args.preset, **overrides)
         full_cycles = make_config(args.preset).n_cycles
         trainer = Trainer(cfg)
-        for env in trainer.envs:  # instance attributes shadow the wrapper chain's step
-            timers.wrap(env, "step", "collect/env.step")
+        for env in trainer.envs if not args.env_workers else ():  # workers' steps are not timed here
+            timers.wrap(env, "step", "collect/env.step")  # instance attributes shadow the wrapper chain's step
         timers.reset()
         trainer.run()
         row = trainer.metrics[-1]
@@ -108,6 +109,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cycles", type=int, default=3, help="cycles timed per method")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="the networks' (learner.networks)")
+    ap.add_argument("--env-workers", type=int, default=0, help="collect in this many worker processes")
     ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)

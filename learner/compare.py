@@ -21,7 +21,7 @@ import numpy as np
 from learner.trainer import atomic_write, read_config, read_metrics, save_figure
 
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
-RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "progress", "device", "extra"})
+RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})
 SCHEDULE_ONLY = frozenset({"n_cycles", "anneal_epochs"})  # for a run that anneals nothing: when it evaluates
 
 

@@ -93,6 +93,7 @@ class TrainConfig:
     # running
     device: str = "cpu"  # "cpu", "cuda", "auto"
     torch_threads: int | None = None
+    env_workers: int = 0  # collect in this many worker processes (0: in this one); same episodes either way
     progress: bool = True
     extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count)
 
@@ -111,6 +112,8 @@ class TrainConfig:
         for name in ("epochs", "n_cycles", "episodes_per_cycle", "num_envs", "batch_size", "n_test_episodes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1")
+        if not 0 <= self.env_workers <= self.num_envs:
+            raise ValueError(f"env_workers={self.env_workers} must be 0 to num_envs ({self.num_envs})")
         return self
 
     def to_dict(self) -> dict:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from learner.envpool import LocalEnvs
 from teleop.episodes import Episode
 
 
@@ -77,9 +78,11 @@ def longest_run(flags: np.ndarray) -> int:
 
 
 def rollout_episodes(envs, horizon: int, policy, seeds, success_fn=None) -> EpisodeBatch:
-    """Run one episode in each of `envs` (reset with `seeds`), `policy(obs, ag, g)` batched."""
+    """Run one episode in each of `envs` (a list of envs or an env group, learner.envpool; reset with
+    `seeds`), `policy(obs, ag, g)` batched."""
+    envs = envs if hasattr(envs, "step_batch") else LocalEnvs(envs)
     n = len(envs)
-    first = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds, strict=True)]
+    first = envs.reset_batch(seeds)
     o = np.stack([f["observation"] for f in first]).astype(np.float64)
     ag = np.stack([f["achieved_goal"] for f in first]).astype(np.float64)
     g = np.stack([f["desired_goal"] for f in first]).astype(np.float64)
@@ -96,12 +99,11 @@ def rollout_episodes(envs, horizon: int, policy, seeds, success_fn=None) -> Epis
             if u_b is None:
                 u_b = np.zeros((n, horizon, u.shape[1]))
             g_b[:, t], u_b[:, t] = g, u
-            for i, env in enumerate(envs):
-                ob, r, _term, _trunc, info = env.step(u[i].astype(env.action_space.dtype))
+            for i, (ob, r, success) in enumerate(envs.step_batch(u)):
                 o[i], ag[i], g[i] = ob["observation"], ob["achieved_goal"], ob["desired_goal"]
                 r_b[i, t] = r
-                if "is_success" in info:
-                    s_b[i, t] = bool(info["is_success"])
+                if success is not None:
+                    s_b[i, t] = success
                 elif success_fn is not None:
                     s_b[i, t] = bool(success_fn(ag[i], g[i]))
             obs_b[:, t + 1], ag_b[:, t + 1] = o, ag

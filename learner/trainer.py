@@ -38,6 +38,7 @@ from learner.config import GAIL_ALGOS, IMITATION_ALGOS, TrainConfig
 from learner.ddpg import DDPG, DDPGParams
 from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
+from learner.envpool import make_env_group
 from learner.envs import C_COMB_DEFAULT, EnvInfo, env_info, make_env
 from learner.her import concat, future_p, gather, her_indices, sample_her
 from learner.rollout import EpisodeBatch, concat_batches, seeded_batches
@@ -169,7 +170,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
 
-        self.envs = [make_env(cfg.env_id) for _ in range(cfg.num_envs)]
+        self.envs = make_env_group(cfg.env_id, cfg.num_envs, cfg.env_workers)
         try:
             self._setup(cfg, demos, device)
         except BaseException:
@@ -177,11 +178,10 @@ class Trainer:
             raise
 
     def close(self) -> None:
-        for env in self.envs:
-            env.close()
+        self.envs.close()
 
     def _setup(self, cfg: TrainConfig, demos, device: str) -> None:
-        info = self.info = env_info(self.envs[0], cfg.env_id)
+        info = self.info = env_info(self.envs.first, cfg.env_id)
         self.family = info.family
         self.c_comb = cfg.c_comb if cfg.c_comb is not None else C_COMB_DEFAULT[self.family.kind]
         self.p_future = future_p(cfg.replay_k)
@@ -249,6 +249,7 @@ class Trainer:
                 )
         cfg.epochs = max(given.epochs, 1)
         cfg.progress, cfg.torch_threads = given.progress, given.torch_threads or cfg.torch_threads
+        cfg.env_workers = given.env_workers or cfg.env_workers
         return cfg
 
     def _demos(self, demos) -> list:
@@ -265,7 +266,7 @@ class Trainer:
                 cfg.demos = f"<{len(demos)} episodes passed in memory>"
         if not demos:
             raise ValueError(f"{cfg.algo} learns from demonstrations, but {where} holds no episodes")
-        info = env_info(self.envs[0], cfg.env_id)
+        info = env_info(self.envs.first, cfg.env_id)
         validate_demos(demos, cfg.env_id, info.obs_dim, info.goal_dim, info.act_dim)
         return demos
 

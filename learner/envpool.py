@@ -1,0 +1,177 @@
+"""The env instances a run collects with: in this process, or split over worker processes.
+
+Collection steps every instance once per control step. In one process that runs on one core while the
+other idles (the policy forward is tiny); a run that has the machine to itself collects ~2x faster with the
+instances in two workers (`env_workers=2`). With runs side by side the cores are busy anyway: keep 0.
+Both groups give the same episodes for the same seeds (tested), so the setting is not a learning one.
+
+A group is what `rollout.rollout_episodes` steps: `len(group)`, `group[:k]` (the first k instances),
+`reset_batch(seeds)` -> observation dicts, `step_batch(actions)` -> (observation, reward, is_success or
+None) per instance, `first` (a local instance to read spaces and goal rules from) and `close()`.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+
+import numpy as np
+
+
+def _step(env, action):
+    ob, r, _term, _trunc, info = env.step(np.asarray(action).astype(env.action_space.dtype))
+    return ob, float(r), (bool(info["is_success"]) if "is_success" in info else None)
+
+
+class LocalEnvs:
+    """Instances in this process (the default)."""
+
+    def __init__(self, envs: list):
+        self.envs = list(envs)
+
+    @property
+    def first(self):
+        return self.envs[0]
+
+    def __len__(self) -> int:
+        return len(self.envs)
+
+    def __iter__(self):
+        return iter(self.envs)
+
+    def __getitem__(self, index: slice) -> LocalEnvs:
+        return LocalEnvs(self.envs[index])
+
+    def reset_batch(self, seeds) -> list[dict]:
+        return [env.reset(seed=int(s))[0] for env, s in zip(self.envs, seeds, strict=True)]
+
+    def step_batch(self, actions) -> list[tuple]:
+        return [_step(env, a) for env, a in zip(self.envs, actions, strict=True)]
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _worker(conn, env_id: str, count: int) -> None:
+    """Owns `count` instances; answers ("ok", result) or ("error", one line) to each command."""
+    envs = []
+    try:
+        from learner.envs import make_env
+
+        envs = [make_env(env_id) for _ in range(count)]
+        conn.send(("ok", None))
+        while True:
+            cmd, arg = conn.recv()
+            if cmd == "close":
+                break
+            try:
+                if cmd == "reset":
+                    out = [env.reset(seed=int(s))[0] for env, s in zip(envs, arg, strict=False)]
+                else:
+                    out = [_step(env, a) for env, a in zip(envs, arg, strict=False)]
+                conn.send(("ok", out))
+            except Exception as exc:  # report, keep serving: the caller decides
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        for env in envs:
+            env.close()
+
+
+class EnvPool:
+    """`n` instances of `env_id` in `workers` spawned processes, contiguous blocks of them per worker."""
+
+    def __init__(self, env_id: str, n: int, workers: int):
+        from learner.envs import make_env
+
+        if not 1 <= workers <= n:
+            raise ValueError(f"env_workers={workers} needs 1 to {n} (the run's num_envs)")
+        self.env_id, self.n = env_id, n
+        self.first = make_env(env_id)  # for spaces and goal rules; never stepped
+        sizes = [len(b) for b in np.array_split(np.arange(n), workers)]
+        self.offsets = np.cumsum([0, *sizes])
+        ctx = mp.get_context("spawn")  # no inherited torch threads or simulator state
+        self.conns, self.procs = [], []
+        try:
+            for size in sizes:
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, args=(child, env_id, size), daemon=True)
+                proc.start()
+                child.close()
+                self.conns.append(parent)
+                self.procs.append(proc)
+            for w in range(workers):
+                self._receive(w, "starting")
+        except BaseException:
+            self.close()
+            raise
+        self._active = n
+
+    def __len__(self) -> int:
+        return self._active
+
+    def __getitem__(self, index: slice) -> EnvPool:
+        k = len(range(*index.indices(self.n)))
+        if index.start not in (None, 0) or index.step not in (None, 1):
+            raise ValueError("an env pool hands out its first k instances only")
+        view = object.__new__(EnvPool)
+        view.__dict__.update(self.__dict__)
+        view._active = k
+        return view
+
+    def _receive(self, w: int, doing: str):
+        try:
+            status, payload = self.conns[w].recv()
+        except (EOFError, OSError) as exc:
+            raise RuntimeError(f"env worker {w} ({self.env_id}) died while {doing}") from exc
+        if status != "ok":
+            raise RuntimeError(f"env worker {w} ({self.env_id}) failed while {doing}: {payload}")
+        return payload
+
+    def _scatter(self, cmd: str, values) -> list:
+        """Send each worker its share of the first len(self) instances, then gather in order."""
+        busy = []
+        for w, conn in enumerate(self.conns):
+            lo, hi = self.offsets[w], min(self.offsets[w + 1], self._active)
+            if hi > lo:
+                try:
+                    conn.send((cmd, list(values[lo:hi])))
+                except OSError as exc:  # BrokenPipeError: the worker is gone
+                    raise RuntimeError(f"env worker {w} ({self.env_id}) died while {cmd}") from exc
+                busy.append(w)
+        return [item for w in busy for item in self._receive(w, cmd)]
+
+    def reset_batch(self, seeds) -> list[dict]:
+        return self._scatter("reset", seeds)
+
+    def step_batch(self, actions) -> list[tuple]:
+        return self._scatter("step", np.asarray(actions))
+
+    def close(self) -> None:
+        for conn in getattr(self, "conns", []):
+            try:
+                conn.send(("close", None))
+            except OSError:
+                pass
+        for proc in getattr(self, "procs", []):
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        for conn in getattr(self, "conns", []):
+            conn.close()
+        self.conns, self.procs = [], []
+        if getattr(self, "first", None) is not None:
+            self.first.close()
+            self.first = None
+
+
+def make_env_group(env_id: str, n: int, workers: int = 0):
+    """`n` instances, in this process (workers=0) or in `workers` processes."""
+    if workers:
+        return EnvPool(env_id, n, workers)
+    from learner.envs import make_env
+
+    return LocalEnvs([make_env(env_id) for _ in range(n)])
