@@ -3,7 +3,8 @@
 All goal-env episodes here have the same fixed length T (truncation only), so a plain loop over the
 instances is simpler and more exact than a vector env's autoreset: every episode starts with
 `reset(seed=s)` where s comes from the run's RNG, which makes runs (and resumed runs) repeatable without
-having to save simulator state.
+having to save simulator state. The instances live in this process or in worker processes
+(`learner.envpool`); the loop is the same and so are the episodes.
 """
 
 from __future__ import annotations
