@@ -24,6 +24,8 @@ from pathlib import Path
 
 import torch
 
+from learner.config import PRECISIONS
+
 ALGOS = ("ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail")
 
 
@@ -108,7 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--cycles", type=int, default=3, help="cycles timed per method")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="the networks' (learner.networks)")
+    ap.add_argument("--precision", default="fp32", choices=PRECISIONS, help="the networks' (learner.networks)")
     ap.add_argument("--env-workers", type=int, default=0, help="collect in this many worker processes")
     ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     args = ap.parse_args(argv)

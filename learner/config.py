@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 ALGOS = ("ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail")
 IMITATION_ALGOS = ("ddpgfd-her", "goal-gail", "goal-sagail")
 GAIL_ALGOS = ("goal-gail", "goal-sagail")
+PRECISIONS = ("fp32", "bf16")  # of the networks' hidden layers (learner.networks.MLP)
 
 
 @dataclass
@@ -104,7 +105,7 @@ class TrainConfig:
             "delta_schedule": ("linear", "success", "constant"),
             "expert_fraction_schedule": ("linear", "success", "constant"),
             "expert_fraction_floor": ("blend", "union", "none"), "device": ("cpu", "cuda", "auto"),
-            "precision": ("fp32", "bf16"),
+            "precision": PRECISIONS,
         }  # fmt: skip
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

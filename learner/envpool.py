@@ -53,23 +53,21 @@ class LocalEnvs:
 
 
 def _worker(conn, env_id: str, count: int) -> None:
-    """Owns `count` instances; answers ("ok", result) or ("error", one line) to each command."""
-    envs = []
+    """Owns `count` instances; answers ("ok", result) or ("error", one line) to each command, which names
+    the first len(arg) of them."""
+    group = LocalEnvs([])
     try:
         from learner.envs import make_env
 
-        envs = [make_env(env_id) for _ in range(count)]
+        group = LocalEnvs([make_env(env_id) for _ in range(count)])
         conn.send(("ok", None))
         while True:
             cmd, arg = conn.recv()
             if cmd == "close":
                 break
             try:
-                if cmd == "reset":
-                    out = [env.reset(seed=int(s))[0] for env, s in zip(envs, arg, strict=False)]
-                else:
-                    out = [_step(env, a) for env, a in zip(envs, arg, strict=False)]
-                conn.send(("ok", out))
+                part = group[: len(arg)]
+                conn.send(("ok", part.reset_batch(arg) if cmd == "reset" else part.step_batch(arg)))
             except Exception as exc:  # report, keep serving: the caller decides
                 conn.send(("error", f"{type(exc).__name__}: {exc}"))
     except (EOFError, KeyboardInterrupt):
@@ -77,8 +75,7 @@ def _worker(conn, env_id: str, count: int) -> None:
     except Exception as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
     finally:
-        for env in envs:
-            env.close()
+        group.close()
 
 
 class EnvPool:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-PRECISIONS = ("fp32", "bf16")
+from learner.config import PRECISIONS
 
 
 class MLP(nn.Sequential):
@@ -43,10 +43,6 @@ class MLP(nn.Sequential):
         return head(x.float())
 
 
-def mlp(n_in: int, n_out: int, hidden: int = 256, layers: int = 4, precision: str = "fp32") -> MLP:
-    return MLP(n_in, n_out, hidden, layers, precision)
-
-
 class Actor(nn.Module):
     """pi(s, g) = max_u * tanh(MLP([s, g]))."""
 
@@ -54,7 +50,7 @@ class Actor(nn.Module):
                  precision: str = "fp32"):  # fmt: skip
         super().__init__()
         self.max_u = max_u
-        self.net = mlp(obs_dim + goal_dim, act_dim, hidden, layers, precision)
+        self.net = MLP(obs_dim + goal_dim, act_dim, hidden, layers, precision)
 
     def forward(self, o: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         return self.max_u * torch.tanh(self.net(torch.cat([o, g], dim=-1)))
@@ -67,7 +63,7 @@ class QNetwork(nn.Module):
                  precision: str = "fp32"):  # fmt: skip
         super().__init__()
         self.max_u = max_u
-        self.net = mlp(obs_dim + goal_dim + act_dim, 1, hidden, layers, precision)
+        self.net = MLP(obs_dim + goal_dim + act_dim, 1, hidden, layers, precision)
 
     def forward(self, o: torch.Tensor, g: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([o, g, u / self.max_u], dim=-1)).squeeze(-1)
