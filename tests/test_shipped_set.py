@@ -1,6 +1,7 @@
 """The shipped demo sets stay reproducible: the teleoperation set's command gives its first episode back,
 byte for byte, and its files re-simulate exactly with this version of the env; the Fetch expert sets
-load, analyse as shipped, and re-run in MuJoCo (when the gymrobotics extra is there)."""
+load, analyse as shipped, and re-run in MuJoCo (when the gymrobotics extra is there); the EggRotate expert's
+snapshot records its session's first attempts again."""
 
 import importlib.util
 from pathlib import Path
@@ -73,3 +74,34 @@ def test_the_expert_demos_are_real_rollouts_of_the_env(name):
     finally:
         env.close()
     np.testing.assert_allclose(np.array(observations), ep.observations, atol=1e-6)
+
+
+EGG_EXPERT = SET.parent / "eggrotate-expert"
+
+
+def test_the_egg_expert_session_accounts_for_the_400_demos():
+    import json
+
+    session = json.loads((EGG_EXPERT / "session.json").read_text())
+    kept = [a for a in session["episodes"] if a["kept"]]
+    assert session["settings"]["env_id"] == "HandManipulateEggRotate-v1"
+    assert session["kept"] == len(kept) == 400 and session["attempted"] == len(session["episodes"])
+    assert all(a["success_steps"] > 0 for a in kept)  # kept = successful at the last step
+
+
+@pytest.mark.skipif(importlib.util.find_spec("gymnasium_robotics") is None, reason="gymrobotics extra absent")
+def test_the_shipped_egg_expert_gives_its_session_back(tmp_path):
+    """The 400 EggRotate demos are not shipped (32 MB); the expert's snapshot is, and its recording command
+    replays the first attempts of the session: the same start states and goals exactly, the same returns
+    (up to an episode or two, in case bf16 kernels round differently on another CPU)."""
+    import json
+
+    from learner.evaluate import evaluate_run
+
+    evaluate_run(EGG_EXPERT, episodes=8, record=tmp_path, seed=2026, epoch=46)
+    got = json.loads((tmp_path / "session.json").read_text())["episodes"]
+    want = json.loads((EGG_EXPERT / "session.json").read_text())["episodes"][:8]
+    assert [a["seed"] for a in got] == [a["seed"] for a in want]
+    np.testing.assert_allclose([a["goal_distance"] for a in got], [a["goal_distance"] for a in want], atol=1e-9)
+    same = sum(g["episode_return"] == w["episode_return"] for g, w in zip(got, want, strict=True))
+    assert same >= 6 and sum(g["success_steps"] > 0 for g in got) >= 3
