@@ -86,7 +86,8 @@ def test_the_egg_expert_session_accounts_for_the_400_demos():
     kept = [a for a in session["episodes"] if a["kept"]]
     assert session["settings"]["env_id"] == "HandManipulateEggRotate-v1"
     assert session["kept"] == len(kept) == 400 and session["attempted"] == len(session["episodes"])
-    assert all(a["success_steps"] > 0 for a in kept)  # kept = successful at the last step
+    assert all(a["success_steps"] > 0 and a["file"] for a in kept)
+    assert {a["reason"] for a in session["episodes"] if not a["kept"]} == {"not successful at the last step"}
 
 
 @pytest.mark.skipif(importlib.util.find_spec("gymnasium_robotics") is None, reason="gymrobotics extra absent")
