@@ -4,6 +4,7 @@ load, analyse as shipped, and re-run in MuJoCo (when the gymrobotics extra is th
 snapshot records its session's first attempts again."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +44,6 @@ EXPERT_SETS = {"fetchpush-expert-10": "FetchPush-v4", "fetchpickandplace-expert-
 
 @pytest.mark.parametrize("name", sorted(EXPERT_SETS))
 def test_the_expert_sets_load_and_their_analysis_reproduces(tmp_path, name):
-    import json
-
     from teleop.analyze import analyze
 
     loaded = load_episodes(SET.parent / name)
@@ -80,8 +79,6 @@ EGG_EXPERT = SET.parent / "eggrotate-expert"
 
 
 def test_the_egg_expert_session_accounts_for_the_400_demos():
-    import json
-
     session = json.loads((EGG_EXPERT / "session.json").read_text())
     kept = [a for a in session["episodes"] if a["kept"]]
     assert session["settings"]["env_id"] == "HandManipulateEggRotate-v1"
@@ -95,8 +92,6 @@ def test_the_shipped_egg_expert_gives_its_session_back(tmp_path):
     """The 400 EggRotate demos are not shipped (32 MB); the expert's snapshot is, and its recording command
     replays the first attempts of the session: the same start states and goals exactly, the same returns
     (up to an episode or two, in case bf16 kernels round differently on another CPU)."""
-    import json
-
     from learner.evaluate import evaluate_run
 
     evaluate_run(EGG_EXPERT, episodes=8, record=tmp_path, seed=2026, epoch=46)
