@@ -49,6 +49,8 @@ CHECKPOINT = "checkpoint.pt"
 SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
 METRICS = "metrics.csv"
 FORMAT = "goal-sagail-checkpoint/1"
+# what a resumed run takes from the caller; every other setting comes from its checkpoint
+RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "progress", "out"})
 ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
 PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
 COLUMNS = [
@@ -82,10 +84,12 @@ class TrainResult:
         return float(self.metrics[-1]["success_rate"]) if self.metrics else float("nan")
 
 
-def train(config: TrainConfig, demos=None, resume: bool = False, stop_after_epoch: int | None = None):
+def train(config: TrainConfig, demos=None, resume: bool = False, stop_after_epoch: int | None = None, explicit=()):
     """Run (or resume) a training run into config.out; `demos` may be a list of Episodes instead of
-    config.demos (a folder). `stop_after_epoch` ends the call early, as an interruption would."""
-    return Trainer(config, demos=demos, resume=resume).run(stop_after_epoch)
+    config.demos (a folder). `stop_after_epoch` ends the call early, as an interruption would. On resume
+    the saved settings win; `explicit` names the fields the caller set on purpose (the command line's
+    --set, --seed), and one of those that differs from the saved run is refused rather than ignored."""
+    return Trainer(config, demos=demos, resume=resume, explicit=explicit).run(stop_after_epoch)
 
 
 def _to_torch(obj):
@@ -150,12 +154,12 @@ def _cpu_has_bf16() -> bool:
 
 
 class Trainer:
-    def __init__(self, config: TrainConfig, demos=None, resume: bool = False):
+    def __init__(self, config: TrainConfig, demos=None, resume: bool = False, explicit=()):
         self.run_dir = Path(config.out)
         self.state = None
         if resume:
             self.state = read_checkpoint(self.run_dir)
-            config = self._resumed_config(config, self.state["config"])
+            config = self._resumed_config(config, self.state["config"], explicit)
         elif (self.run_dir / CHECKPOINT).exists() or (self.run_dir / METRICS).exists():
             raise ValueError(f"{self.run_dir} already holds a run; pass --resume or choose another --out")
         cfg = self.cfg = config.validate()
@@ -239,13 +243,13 @@ class Trainer:
             self._add_demos(demo_eps)
 
     # -- setup ---------------------------------------------------------------------------------------
-    def _resumed_config(self, given: TrainConfig, saved: dict) -> TrainConfig:
+    def _resumed_config(self, given: TrainConfig, saved: dict, explicit=()) -> TrainConfig:
         cfg = TrainConfig.from_dict(saved)
-        for name in ("algo", "env_id"):
+        for name in ("algo", "env_id", *sorted(set(explicit) - RESUME_MAY_CHANGE)):
             if getattr(given, name) != getattr(cfg, name):
                 raise ValueError(
                     f"cannot resume {self.run_dir}: it was trained with {name}={getattr(cfg, name)!r}, "
-                    f"not {getattr(given, name)!r}"
+                    f"not {getattr(given, name)!r} (a resumed run keeps its settings; start a new --out)"
                 )
         cfg.epochs = max(given.epochs, 1)
         cfg.progress, cfg.torch_threads = given.progress, given.torch_threads or cfg.torch_threads

@@ -236,6 +236,17 @@ def test_cli_train_evaluate_compare(tmp_path, capsys):
     rc = main(["train", "--algo", "ddpg-her", "--env", ENV, "--out", runs[0], "--resume", "--quiet"])
     assert rc == 0 and len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 2  # finished
     capsys.readouterr()
+    # a learning setting or seed given on resume that differs from the run's own is refused, not ignored
+    for changed, msg in ((["--set", "gamma=0.9"], "gamma=0.98, not 0.9"), (["--seed", "3"], "seed=0, not 3")):
+        assert train(runs[0], "--epochs", "3", "--resume", *changed) == 2
+        err = capsys.readouterr().err
+        assert msg in err and "keeps its settings" in err and len(err.strip().splitlines()) == 1
+    assert len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 2  # nothing trained
+    # ... while the same settings, a longer budget and other run-only settings resume
+    rc = train(runs[0], "--epochs", "3", "--resume", "--seed", "0", "--set", "gamma=0.98", "--threads", "1",
+               "--set", "env_workers=1")  # fmt: skip
+    assert rc == 0 and len(list(csv.DictReader(open(tmp_path / "ddpg-0" / "metrics.csv")))) == 3
+    capsys.readouterr()
     assert main(["evaluate", runs[0], "--episodes", "3"]) == 0
     assert "success_rate" in capsys.readouterr().out
     assert main(["compare", *runs, "--out", str(tmp_path / "cmp")]) == 0

@@ -20,7 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in --out from checkpoint.pt with its saved settings (--epochs may extend it)",
+        help="continue the run in --out from checkpoint.pt with its saved settings (--epochs may extend it; "
+        "a --seed or --set that differs from them is refused)",
     )
     p.add_argument("--authors-options", action="store_true",
                    help="use the authors' code's choices where the paper is silent or differs")  # fmt: skip
@@ -46,7 +47,8 @@ def run(args) -> int:
     if args.quiet:
         overrides["progress"] = False
     cfg = make_config(args.preset, **overrides)
-    result = train(cfg, resume=args.resume)
+    explicit = {k for k in overrides if k not in ("algo", "env_id", "out", "demos") and overrides[k] is not None}
+    result = train(cfg, resume=args.resume, explicit=explicit)
     if result.metrics:
         last = result.metrics[-1]
         print(f"{result.run_dir}: epoch {last['epoch']} env_steps {last['env_steps']} "
