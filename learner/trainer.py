@@ -49,8 +49,9 @@ CHECKPOINT = "checkpoint.pt"
 SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
 METRICS = "metrics.csv"
 FORMAT = "goal-sagail-checkpoint/1"
-# what a resumed run takes from the caller; every other setting comes from its checkpoint
-RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "progress", "out"})
+# what a resumed run takes from the caller; every other setting comes from its checkpoint. `demos` is not
+# compared: the checkpoint holds the demos, and the same folder may be named by another path
+RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "progress", "out", "demos"})
 ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
 PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
 COLUMNS = [

@@ -47,7 +47,7 @@ def run(args) -> int:
     if args.quiet:
         overrides["progress"] = False
     cfg = make_config(args.preset, **overrides)
-    explicit = {k for k in overrides if k not in ("algo", "env_id", "out", "demos") and overrides[k] is not None}
+    explicit = {k for k, v in overrides.items() if v is not None}  # what the trainer checks on --resume
     result = train(cfg, resume=args.resume, explicit=explicit)
     if result.metrics:
         last = result.metrics[-1]
