@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.trainer import atomic_write, read_config, read_metrics, save_figure
+from learner.trainer import atomic_write, read_config, read_metrics, save_figure, steps_axis
 
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
 RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})
@@ -120,7 +120,8 @@ def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
             line = ax.plot(t["grid"], t["mean"], label=f"{t['algo']} (n={t['seeds']})")[0]
             lo, hi = np.clip(t["mean"] - t["std"], 0, 1), np.clip(t["mean"] + t["std"], 0, 1)
             ax.fill_between(t["grid"], lo, hi, color=line.get_color(), alpha=0.2)
-        ax.set(title=env_id, xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02))
+        ax.set(title=env_id, ylabel="success rate", ylim=(-0.02, 1.02))
+        steps_axis(ax)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()

@@ -112,6 +112,21 @@ def atomic_write(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+def steps_label(x: float, _pos=None) -> str:
+    """An env-step tick as 200k / 1.2M: raw counts run together once a run passes a few hundred thousand steps."""
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
+
+
+def steps_axis(ax) -> None:
+    """Label the x axis of an env-step plot in steps, ticks as `steps_label` writes them."""
+    from matplotlib.ticker import FuncFormatter
+
+    ax.set_xlabel("env steps")
+    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
+
+
 def save_figure(fig, path: Path) -> None:
     """A matplotlib figure as PNG, written atomically, and closed."""
     import matplotlib.pyplot as plt
@@ -575,7 +590,8 @@ def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
     ax.plot([float(r["env_steps"]) for r in rows], [float(r["success_rate"]) for r in rows], marker="o", ms=3)
-    ax.set(xlabel="env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    ax.set(ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    steps_axis(ax)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path)

@@ -440,3 +440,11 @@ def test_compare_lines_split_by_settings_that_change_learning():
     ]  # fmt: skip
     mixed = [TrainConfig(algo="ddpg-her", seed=s, precision=p) for s, p in ((0, "fp32"), (1, "fp32"), (0, "bf16"))]
     assert variant_labels(mixed) == ["ddpg-her (precision=fp32)"] * 2 + ["ddpg-her (precision=bf16)"]
+
+
+def test_steps_label_keeps_plot_ticks_short():
+    from learner.trainer import steps_label
+
+    assert [steps_label(x) for x in (0, 500, 20_000, 200_000, 1_000_000, 1_200_000)] == [
+        "0", "500", "20k", "200k", "1M", "1.2M"
+    ]  # fmt: skip
