@@ -42,7 +42,8 @@ def curve_cells(name: str, seed: str, at: dict[int, float], marks: list[int], le
     success = [at[s] for s in steps]
     cells = [name, seed, f"{steps[-1]:,}" if steps else "-"]
     cells += [f"{at[m]:.2f}" if m in at else "" for m in marks]
-    cells += [] if window_cell is None else [window_cell]
+    if window_cell is not None:  # only tables made with --window have the column
+        cells.append(window_cell)
     for level in levels:
         hit = first_sustained(steps, success, level)
         cells.append("-" if hit is None else f"{hit:,}")
