@@ -186,7 +186,8 @@ class Trainer:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = device
         if cfg.precision == "bf16" and device == "cpu" and not _cpu_has_bf16():
-            print("warning: precision=bf16 on a CPU without bf16 instructions runs slower than fp32", file=sys.stderr)
+            print("warning: precision=bf16 on a CPU without AMX or AVX512-BF16 runs several times slower than fp32 "
+                  "(14x on an AVX2 EPYC: benchmarks/precision.py)", file=sys.stderr)  # fmt: skip
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
 
