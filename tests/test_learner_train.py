@@ -119,7 +119,7 @@ def test_bf16_warns_on_a_cpu_without_bf16(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(learner.trainer, "_cpu_has_bf16", lambda: False)
     Trainer(_cfg(tmp_path, "w", algo="ddpg-her", precision="bf16")).close()
-    assert "warning: precision=bf16 on a CPU without bf16 instructions" in capsys.readouterr().err
+    assert "warning: precision=bf16 on a CPU without AMX or AVX512-BF16" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("algo", ["goal-sagail", "ddpgfd-her"])

@@ -317,14 +317,17 @@ def test_retarget_file_bad_input_is_one_line(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------------- speed
 def test_batch_throughput_and_live_latency():
+    """Guards against an order-of-magnitude slowdown (a lost vectorisation), not a figure: those come from
+    benchmarks/retarget_throughput.py (182k frames/s, 0.29 ms a frame on the Xeon; ~1 ms a frame was seen on an
+    AVX2 EPYC under CI), so the bounds leave room for slower machines."""
     rec = load_recording(FIXTURES / "grasp-0.1.json.lz")
     a = pack_hands(rec.frames * 125)  # 10,000 frames
     a = a._replace(timestamp_us=np.arange(a.n_frames) * 10_000)
     best = min(_timed(lambda: retarget_batch(a)) for _ in range(3))
-    assert a.n_frames / best > 20_000
+    assert a.n_frames / best > 5_000
     r = Retargeter()
     per = [_timed(lambda f=f: r(f)) for f in rec.frames]
-    assert float(np.median(per)) < 1e-3
+    assert float(np.median(per)) < 5e-3
 
 
 def _timed(fn) -> float:

@@ -1,7 +1,9 @@
-"""The shipped demo sets stay reproducible: the teleoperation set's command gives its first episode back,
-byte for byte, and its files re-simulate exactly with this version of the env; the Fetch expert sets
-load, analyse as shipped, and re-run in MuJoCo (when the gymrobotics extra is there); the EggRotate expert's
-snapshot records its session's first attempts again."""
+"""The shipped demo sets stay reproducible: the teleoperation set's command gives its first episode back
+(every integer, flag and string exactly, floats to 1e-9: on another CPU numpy's SIMD math rounds the last bits
+differently, 5e-13 at most on an AVX2 EPYC against the AVX-512 Xeon that recorded it), and its files
+re-simulate exactly with this version of the env; the Fetch expert sets load, analyse as shipped, and re-run
+in MuJoCo (when the gymrobotics extra is there); the EggRotate expert's snapshot records its session's first
+attempts again."""
 
 import importlib.util
 import json
@@ -36,7 +38,23 @@ def test_the_recording_command_reproduces_the_first_episode(tmp_path):
                               progress=False))  # fmt: skip
     assert res.kept == 1
     for topic in ("/step", "/joint_targets", "/final"):
-        assert read_messages(res.paths[0], topic) == read_messages(SET / "episode_000000.mcap", topic), topic
+        assert_same(read_messages(res.paths[0], topic), read_messages(SET / "episode_000000.mcap", topic), topic)
+
+
+def assert_same(got, want, where: str) -> None:
+    """Equal in structure and every non-float; floats within 1e-9 (the last bits of SIMD math vary by CPU)."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and got.keys() == want.keys(), where
+        for k in want:
+            assert_same(got[k], want[k], f"{where}.{k}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), where
+        for i, (g, w) in enumerate(zip(got, want, strict=True)):
+            assert_same(g, w, f"{where}[{i}]")
+    elif isinstance(want, float):
+        assert isinstance(got, float) and abs(got - want) <= 1e-9, f"{where}: {got} != {want}"
+    else:
+        assert type(got) is type(want) and got == want, f"{where}: {got!r} != {want!r}"
 
 
 EXPERT_SETS = {"fetchpush-expert-10": "FetchPush-v4", "fetchpickandplace-expert-10": "FetchPickAndPlace-v4"}
