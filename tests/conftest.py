@@ -1,9 +1,11 @@
+import importlib.util
 import os
 from pathlib import Path
 
 import pytest
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
 
 
 def pytest_configure(config):
@@ -16,3 +18,12 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"shared data folder not present at {SHARED}")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def marks():
+    """scripts/compare_marks.py as a module (a script, not part of a package)."""
+    spec = importlib.util.spec_from_file_location("compare_marks", ROOT / "scripts" / "compare_marks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

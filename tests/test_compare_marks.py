@@ -2,22 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from learner.config import TrainConfig
-
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_marks.py"
-
-
-@pytest.fixture(scope="module")
-def marks():
-    spec = importlib.util.spec_from_file_location("compare_marks", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def fake_run(root: Path, algo: str, seed: int, success: list[float], every: int = 20_000) -> str:

@@ -7,12 +7,12 @@ differed in one learning setting would silently become a line of its own.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from learner.compare import variant_labels
+from learner.schedules import Schedule
 from learner.trainer import read_config, read_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,10 +38,11 @@ def test_record_loads_and_agrees_with_its_metrics(record):
     assert [int(r["epoch"]) for r in rows] == list(range(1, len(rows) + 1))
     assert [int(r["env_steps"]) for r in rows] == [per_epoch * (i + 1) for i in range(len(rows))]
     assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
-    if cfg.algo in ("goal-gail", "goal-sagail"):  # δ starts at delta_start and anneals over anneal_epochs
-        slope = (cfg.delta_start - cfg.delta_end) / cfg.anneal_epochs
-        for r in rows[:3]:
-            assert float(r["gail_weight"]) == pytest.approx(cfg.delta_start - slope * (int(r["epoch"]) - 1))
+    if cfg.algo in ("goal-gail", "goal-sagail"):  # the logged δ is the config's schedule
+        delta = Schedule(cfg.delta_schedule, cfg.delta_start, cfg.delta_end, cfg.anneal_epochs or cfg.epochs)
+        last = [0.0] + [float(r["success_rate"]) for r in rows]
+        for i, r in enumerate(rows[:3]):
+            assert float(r["gail_weight"]) == pytest.approx(delta.value(i, last[i]))
 
 
 LINES = {
@@ -66,10 +67,7 @@ def test_records_group_into_the_tables_lines(env_id):
     assert set(variant_labels(configs)) == LINES[env_id]
 
 
-def test_compare_marks_reads_the_records(capsys):
-    spec = importlib.util.spec_from_file_location("compare_marks", ROOT / "scripts" / "compare_marks.py")
-    marks = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(marks)
+def test_compare_marks_reads_the_records(capsys, marks):
     runs = [str(p) for p in RECORDS if "FetchPickAndPlace-v4-compare" in str(p)]
     assert marks.main([*runs, "--every", "100000", "--upto", "800000", "--window", "720000", "800000"]) == 0
     rows = [line for line in capsys.readouterr().out.splitlines() if "(mean)" in line]
