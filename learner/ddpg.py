@@ -126,7 +126,9 @@ class DDPG:
         else:
             actor_loss = rl_loss
         self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        # Only the actor's gradients: the pass through the critic then skips its weight-gradient GEMMs
+        # (the same numbers, less time an update: benchmarks/ddpg_update.py).
+        actor_loss.backward(inputs=list(self.actor.parameters()))
         self.actor_opt.step()
         stats["train/actor_loss"] = actor_loss.item()
         return stats

@@ -332,6 +332,34 @@ def test_ddpg_update_with_bc_reports_q_filter():
     assert 0.0 <= stats["train/q_filter_pass"] <= 1.0
 
 
+def test_actor_step_skips_the_critic_gradients_with_the_same_numbers(monkeypatch):
+    """The actor's backward stops at the actor's parameters (it skips the critic's weight gradients, a
+    speed-up); the weights must be exactly those a full backward gives."""
+    rng = np.random.default_rng(0)
+    buf = EpisodeBuffer(4, 3, 3, 3, 2)
+    buf.add(rng.normal(size=(4, 4, 3)), rng.normal(size=(4, 4, 3)), rng.normal(size=(4, 3, 3)),
+            rng.uniform(-1, 1, (4, 3, 2)), np.zeros(4))  # fmt: skip
+    batches = [sample_her(buf, 32, rng, POS.reward) for _ in range(3)]
+    demo = np.arange(32) < 16
+
+    def trained():
+        agent = _agent(bc_loss=True)
+        for tr in batches:
+            agent.update(tr, tr.r, demo)
+        return agent
+
+    fast = trained()
+    full_backward = torch.Tensor.backward
+    monkeypatch.setattr(torch.Tensor, "backward", lambda t, *a, inputs=None, **k: full_backward(t, *a, **k))
+    full = trained()
+    for net in ("actor", "critic", "actor_target", "critic_target"):
+        for name, value in getattr(fast, net).state_dict().items():
+            assert torch.equal(value, getattr(full, net).state_dict()[name]), f"{net}.{name}"
+    # the critic's gradients left over are its own loss's alone in the fast path, not the actor pass's too
+    pairs = zip(fast.critic.parameters(), full.critic.parameters(), strict=True)
+    assert not all(torch.equal(a.grad, b.grad) for a, b in pairs)
+
+
 def test_bf16_networks_keep_the_fp32_layout_and_outputs():
     torch.manual_seed(0)
     fp32 = QNetwork(25, 3, 4, 1.0, 256, 4)

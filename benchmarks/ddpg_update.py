@@ -1,0 +1,82 @@
+"""What restricting the actor's backward to the actor saves in a DDPG update, side by side in one process.
+
+    python benchmarks/ddpg_update.py [--threads 2] [--batch 5120] [--repeats 7]
+
+`DDPG.update` backpropagates the actor loss with `inputs=` the actor's parameters, so the pass through the
+critic computes only the input gradients it needs and skips the critic's weight gradients (which the next
+critic step would discard). This times the update as shipped against the same update with a full
+backward, alternating round by round on FetchPush's sizes (obs 25, goal 3, action 4, 4 x 256), with and
+without DDPGfD's BC term, prints the medians and their ratio, and checks that both give the same weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from contextlib import contextmanager, nullcontext
+
+import numpy as np
+import torch
+
+
+@contextmanager
+def full_backward():
+    """Every backward accumulates into all leaves, as before the restriction."""
+    original = torch.Tensor.backward
+    torch.Tensor.backward = lambda t, *a, inputs=None, **k: original(t, *a, **k)
+    try:
+        yield
+    finally:
+        torch.Tensor.backward = original
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=5120)
+    ap.add_argument("--repeats", type=int, default=7, help="alternating rounds; medians over them")
+    ap.add_argument("--per-round", type=int, default=5, help="updates timed in a round")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    from learner.ddpg import DDPG, DDPGParams
+    from learner.her import Transitions
+
+    rng = np.random.default_rng(0)
+    n, obs, goal, act = args.batch, 25, 3, 4
+    g = rng.standard_normal((n, goal))
+    tr = Transitions(o=rng.standard_normal((n, obs)), o2=rng.standard_normal((n, obs)), ag=g, ag2=g, g=g,
+                     u=rng.uniform(-1, 1, (n, act)), r=-(rng.random(n) < 0.8).astype(np.float64))  # fmt: skip
+    demo = rng.random(n) < 0.5
+    print(f"DDPG update, batch {n}, 4 x 256, {args.threads} torch threads, medians of {args.repeats} rounds")
+    for bc in (False, True):
+        torch.manual_seed(0)
+        shipped = DDPG(obs, goal, act, 1.0, DDPGParams(bc_loss=bc))
+        full = DDPG(obs, goal, act, 1.0, DDPGParams(bc_loss=bc))
+        full.load_state_dict(shipped.state_dict())
+        times = {"actor-only backward": [], "full backward": []}
+        for _ in range(args.repeats):
+            for name, agent in (("actor-only backward", shipped), ("full backward", full)):
+                with full_backward() if agent is full else nullcontext():
+                    agent.update(tr, tr.r, demo)  # warm-up, and keeps the two agents in step
+                    t = time.perf_counter()
+                    for _ in range(args.per_round):
+                        agent.update(tr, tr.r, demo)
+                    times[name].append((time.perf_counter() - t) / args.per_round)
+        same = all(
+            torch.equal(a, b)
+            for net in ("actor", "critic")
+            for a, b in zip(
+                getattr(shipped, net).state_dict().values(), getattr(full, net).state_dict().values(), strict=True
+            )  # fmt: skip
+        )
+        fast, slow = (statistics.median(v) for v in times.values())
+        label = "DDPGfD (BC + Q-filter)" if bc else "DDPG"
+        print(f"{label:24s} actor-only {fast * 1e3:7.1f} ms  full {slow * 1e3:7.1f} ms  "
+              f"x{slow / fast:.2f} faster  same weights: {same}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
