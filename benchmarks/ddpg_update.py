@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from contextlib import contextmanager, nullcontext
 
 import numpy as np
 import torch
+from precision import add_timing_args, synthetic_batch, timed  # this folder's side-by-side harness
 
 
 @contextmanager
@@ -33,22 +33,15 @@ def full_backward():
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--batch", type=int, default=5120)
-    ap.add_argument("--repeats", type=int, default=7, help="alternating rounds; medians over them")
-    ap.add_argument("--per-round", type=int, default=5, help="updates timed in a round")
+    add_timing_args(ap, repeats=7)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
     from learner.ddpg import DDPG, DDPGParams
-    from learner.her import Transitions
 
     rng = np.random.default_rng(0)
     n, obs, goal, act = args.batch, 25, 3, 4
-    g = rng.standard_normal((n, goal))
-    tr = Transitions(o=rng.standard_normal((n, obs)), o2=rng.standard_normal((n, obs)), ag=g, ag2=g, g=g,
-                     u=rng.uniform(-1, 1, (n, act)), r=-(rng.random(n) < 0.8).astype(np.float64))  # fmt: skip
-    demo = rng.random(n) < 0.5
+    tr, demo = synthetic_batch(rng, n, obs, goal, act), rng.random(n) < 0.5
     print(f"DDPG update, batch {n}, 4 x 256, {args.threads} torch threads, medians of {args.repeats} rounds")
     for bc in (False, True):
         torch.manual_seed(0)
@@ -58,12 +51,8 @@ def main(argv=None) -> int:
         times = {"actor-only backward": [], "full backward": []}
         for _ in range(args.repeats):
             for name, agent in (("actor-only backward", shipped), ("full backward", full)):
-                with full_backward() if agent is full else nullcontext():
-                    agent.update(tr, tr.r, demo)  # warm-up, and keeps the two agents in step
-                    t = time.perf_counter()
-                    for _ in range(args.per_round):
-                        agent.update(tr, tr.r, demo)
-                    times[name].append((time.perf_counter() - t) / args.per_round)
+                with full_backward() if agent is full else nullcontext():  # both get the same updates
+                    times[name].append(timed(lambda a=agent: a.update(tr, tr.r, demo), args.per_round))
         same = all(
             torch.equal(a, b)
             for net in ("actor", "critic")

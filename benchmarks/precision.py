@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 
-def _timed(fn, n: int) -> float:
+def timed(fn, n: int) -> float:
+    """Seconds a call, over n calls after one warm-up call."""
     fn()  # warm-up (oneDNN picks its kernels on the first call)
     t = time.perf_counter()
     for _ in range(n):
@@ -28,35 +29,42 @@ def _timed(fn, n: int) -> float:
     return (time.perf_counter() - t) / n
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_timing_args(ap: argparse.ArgumentParser, repeats: int) -> None:
+    """The flags of the side-by-side update benchmarks (this one and ddpg_update.py)."""
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--batch", type=int, default=5120)
+    ap.add_argument("--repeats", type=int, default=repeats, help="alternating rounds; medians over them")
+    ap.add_argument("--per-round", type=int, default=5, help="updates timed in a round")
+
+
+def synthetic_batch(rng: np.random.Generator, size: int, obs: int, goal: int, act: int):
+    """Random transitions of a task's sizes: an update's time does not depend on the values."""
+    from learner.her import Transitions
+
+    o, o2 = rng.standard_normal((size, obs)), rng.standard_normal((size, obs))
+    g, ag = rng.standard_normal((size, goal)), rng.standard_normal((size, goal))
+    u, r = rng.uniform(-1, 1, (size, act)), -(rng.random(size) < 0.8).astype(np.float64)
+    return Transitions(o=o, o2=o2, ag=ag, ag2=ag, g=g, u=u, r=r)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_timing_args(ap, repeats=5)
     ap.add_argument("--disc-batch", type=int, default=512)
     ap.add_argument("--hidden", type=int, default=256)
     ap.add_argument("--layers", type=int, default=4)
     ap.add_argument("--obs", type=int, default=25)
     ap.add_argument("--goal", type=int, default=3)
     ap.add_argument("--act", type=int, default=4)
-    ap.add_argument("--repeats", type=int, default=5, help="alternating rounds; medians over them")
-    ap.add_argument("--per-round", type=int, default=5, help="updates timed in a round")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
     from learner.ddpg import DDPG, DDPGParams
     from learner.discriminator import Discriminator
-    from learner.her import Transitions
 
     rng = np.random.default_rng(0)
     n, d = args.batch, (args.obs, args.goal, args.act)
-
-    def batch(size: int) -> Transitions:
-        o, o2 = rng.standard_normal((size, args.obs)), rng.standard_normal((size, args.obs))
-        g, ag = rng.standard_normal((size, args.goal)), rng.standard_normal((size, args.goal))
-        u, r = rng.uniform(-1, 1, (size, args.act)), -(rng.random(size) < 0.8).astype(np.float64)
-        return Transitions(o=o, o2=o2, ag=ag, ag2=ag, g=g, u=u, r=r)
-
-    tr, de, da = batch(n), batch(args.disc_batch // 2), batch(args.disc_batch // 2)
+    tr, de, da = (synthetic_batch(rng, size, *d) for size in (n, args.disc_batch // 2, args.disc_batch // 2))
     agents, discs = {}, {}
     for prec in ("fp32", "bf16"):
         torch.manual_seed(0)
@@ -67,12 +75,12 @@ def main(argv=None) -> int:
     for _ in range(args.repeats):
         for prec in ("fp32", "bf16"):
             a, disc = agents[prec], discs[prec]
-            times.setdefault(("ddpg", prec), []).append(_timed(lambda a=a: a.update(tr, tr.r), args.per_round))
+            times.setdefault(("ddpg", prec), []).append(timed(lambda a=a: a.update(tr, tr.r), args.per_round))
             times.setdefault(("disc", prec), []).append(
-                _timed(lambda a=a, disc=disc: disc.update(de, da, a.o_norm, a.g_norm), args.per_round)
+                timed(lambda a=a, disc=disc: disc.update(de, da, a.o_norm, a.g_norm), args.per_round)
             )
             times.setdefault(("reward", prec), []).append(
-                _timed(lambda a=a, disc=disc: disc.prob_expert(tr, a.o_norm, a.g_norm), args.per_round)
+                timed(lambda a=a, disc=disc: disc.prob_expert(tr, a.o_norm, a.g_norm), args.per_round)
             )
 
     print(f"nets {args.layers} x {args.hidden}; obs {args.obs} goal {args.goal} act {args.act}; "
