@@ -24,7 +24,8 @@ ALGOS = ("goal-sagail", "goal-gail", "ddpgfd-her", "ddpg-her")
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_one(algo: str, seed: int, args) -> tuple[str, int, float]:
+def run_one(algo: str, seed: int, args) -> tuple[str, int, float, str]:
+    """One `sagail train` run, its output appended to OUT/ALGO-sSEED.log; on failure, the log's last line."""
     run_dir = Path(args.out) / f"{algo}-s{seed}"
     cmd = [sys.executable, "-m", "teleop.cli", "train", "--algo", algo, "--env", args.env, "--preset", args.preset,
            "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(run_dir), "--threads", str(args.threads),
@@ -36,10 +37,17 @@ def run_one(algo: str, seed: int, args) -> tuple[str, int, float]:
     if (run_dir / "checkpoint.pt").exists():
         cmd.append("--resume")
     t = time.perf_counter()
-    log = open(Path(args.out) / f"{algo}-s{seed}.log", "a")  # noqa: SIM115
-    rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-    log.close()
-    return f"{algo}-s{seed}", rc, time.perf_counter() - t
+    log_path = Path(args.out) / f"{algo}-s{seed}.log"
+    with open(log_path, "a") as log:
+        start = log.tell()
+        rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    detail = ""
+    if rc != 0:
+        with open(log_path, "rb") as log:
+            log.seek(start)
+            lines = log.read().decode(errors="replace").strip().splitlines()
+        detail = f": {lines[-1].strip() if lines else 'no output'} (log: {log_path})"
+    return f"{algo}-s{seed}", rc, time.perf_counter() - t, detail
 
 
 def main() -> int:
@@ -59,10 +67,13 @@ def main() -> int:
     jobs = [(a, s) for s in args.seeds for a in args.algos]
     failed = 0
     with ThreadPoolExecutor(args.jobs) as pool:
-        for name, rc, secs in pool.map(lambda j: run_one(*j, args), jobs):
-            print(f"{name}: {'ok' if rc == 0 else f'FAILED (exit {rc})'} in {secs:.0f} s", flush=True)
+        for name, rc, secs, detail in pool.map(lambda j: run_one(*j, args), jobs):
+            print(f"{name}: {'ok' if rc == 0 else f'FAILED (exit {rc})'} in {secs:.0f} s{detail}", flush=True)
             failed += rc != 0
     runs = sorted(str(p) for p in Path(args.out).iterdir() if (p / "metrics.csv").exists())
+    if not runs:
+        print(f"no run in {args.out} has logged an epoch yet: nothing to compare", flush=True)
+        return 1
     subprocess.call([sys.executable, "-m", "teleop.cli", "compare", *runs, "--out", str(Path(args.out) / "compare")],
                     cwd=ROOT)  # fmt: skip
     return 1 if failed else 0
