@@ -3,10 +3,11 @@
 Runs are grouped by env id, algorithm and whatever else of their config.json differs between runs of that
 algorithm (a Goal-SAGAIL run with `trivial_return=-2` is its own line, labelled so, not a third seed of the
 default), leaving out what does not change the learning: the seed, folder, thread count, the epoch budget,
-and, for DDPG+HER, which anneals nothing, the cycles an epoch (its logging interval; annealing runs read
-their schedules per epoch, so for them it is a setting). The seeds of a group are put on one env-step grid
-(np.interp): every step any of them logged, over the span all of them cover, so seeds logged at different
-intervals still line up and no seed's curve is carried past its last evaluation.
+and, for DDPG+HER, which anneals nothing and reads no demos, the cycles an epoch (its logging interval;
+annealing runs read their schedules per epoch, so for them it is a setting) and every demo-side setting.
+The seeds of a group are put on one env-step grid (np.interp): every step any of them logged, over the span
+all of them cover, so seeds logged at different intervals still line up and no seed's curve is carried past
+its last evaluation.
 """
 
 from __future__ import annotations
@@ -23,6 +24,13 @@ from learner.trainer import atomic_write, read_config, read_metrics, save_figure
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
 RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})
 SCHEDULE_ONLY = frozenset({"n_cycles", "anneal_epochs"})  # for a run that anneals nothing: when it evaluates
+# what only the demo-using methods read (demos, R_E, D, the BC term, δ and the expert share): DDPG+HER ignores them
+DEMO_ONLY = frozenset({
+    "demos", "disc_batches", "disc_batch_size", "lr_disc", "ddpgfd_mode", "prm_loss_weight", "aux_loss_weight",
+    "gail_mix", "delta_schedule", "delta_start", "delta_end", "expert_fraction_schedule", "expert_fraction_start",
+    "expert_fraction_end", "expert_fraction_floor", "c_comb", "expert_cap_factor", "expert_cap",
+    "require_final_success", "trivial_return",
+})  # fmt: skip
 
 
 def variant_settings(configs: list) -> list[str]:
@@ -31,7 +39,7 @@ def variant_settings(configs: list) -> list[str]:
     out = []
     for c, d in zip(configs, dicts, strict=True):
         same = [e for e, o in zip(dicts, configs, strict=True) if (o.env_id, o.algo) == (c.env_id, c.algo)]
-        ignore = RUN_ONLY | (SCHEDULE_ONLY if c.algo == "ddpg-her" else frozenset())
+        ignore = RUN_ONLY | (SCHEDULE_ONLY | DEMO_ONLY if c.algo == "ddpg-her" else frozenset())
         differ = sorted(k for k in d if k not in ignore and any(e[k] != d[k] for e in same))
         out.append(f"({', '.join(f'{k}={d[k]}' for k in differ)})" if differ else "")
     return out

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from learner.buffer import EpisodeBuffer
-from learner.compare import summarize, variant_labels
+from learner.compare import DEMO_ONLY, summarize, variant_labels
 from learner.config import TrainConfig
 from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import gail_reward
@@ -459,13 +459,15 @@ def test_compare_lines_split_by_settings_that_change_learning():
         TrainConfig(algo="goal-sagail", seed=0, trivial_return=-2.0),
         TrainConfig(algo="ddpg-her", seed=0, n_cycles=50),
         TrainConfig(algo="ddpg-her", seed=1, n_cycles=10, anneal_epochs=65),  # logs more often: same learner
+        TrainConfig(algo="ddpg-her", seed=2, expert_cap=10_000, delta_start=1.0),  # demo settings it never reads
         TrainConfig(algo="goal-gail", seed=0, n_cycles=50),
         TrainConfig(algo="goal-gail", seed=1, n_cycles=10),  # its annealing is read per epoch: another schedule
     ]
     assert variant_labels(runs) == [
         "goal-sagail (trivial_return=None)", "goal-sagail (trivial_return=None)", "goal-sagail (trivial_return=-2.0)",
-        "ddpg-her", "ddpg-her", "goal-gail (n_cycles=50)", "goal-gail (n_cycles=10)",
+        "ddpg-her", "ddpg-her", "ddpg-her", "goal-gail (n_cycles=50)", "goal-gail (n_cycles=10)",
     ]  # fmt: skip
+    assert DEMO_ONLY <= set(TrainConfig().to_dict())  # a renamed field would silently split lines again
     mixed = [TrainConfig(algo="ddpg-her", seed=s, precision=p) for s, p in ((0, "fp32"), (1, "fp32"), (0, "bf16"))]
     assert variant_labels(mixed) == ["ddpg-her (precision=fp32)"] * 2 + ["ddpg-her (precision=bf16)"]
 
