@@ -57,7 +57,11 @@ LINES = {
         "ddpg-her", "ddpgfd-her", "goal-gail",
         "goal-sagail (trivial_return=-2.0)", "goal-sagail (trivial_return=None)",
     },
-    "HandManipulateEggRotate-v1": {"ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail"},
+    "HandManipulateEggRotate-v1": {
+        "ddpg-her (precision=bf16)", "ddpg-her (precision=fp32)", "ddpgfd-her",
+        "goal-gail (precision=bf16)", "goal-gail (precision=fp32)",
+        "goal-sagail (precision=bf16)", "goal-sagail (precision=fp32)",
+    },
 }  # fmt: skip
 
 
