@@ -19,12 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from learner.config import IMITATION_ALGOS
 from learner.trainer import atomic_write, read_config, read_metrics, save_figure, steps_axis
 
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
 RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})
 SCHEDULE_ONLY = frozenset({"n_cycles", "anneal_epochs"})  # for a run that anneals nothing: when it evaluates
-# what only the demo-using methods read (demos, R_E, D, the BC term, δ and the expert share): DDPG+HER ignores them
+# what only the demo-using methods read (demos, R_E, D, the BC term, δ and the expert share)
 DEMO_ONLY = frozenset({
     "demos", "disc_batches", "disc_batch_size", "lr_disc", "ddpgfd_mode", "prm_loss_weight", "aux_loss_weight",
     "gail_mix", "delta_schedule", "delta_start", "delta_end", "expert_fraction_schedule", "expert_fraction_start",
@@ -39,7 +40,7 @@ def variant_settings(configs: list) -> list[str]:
     out = []
     for c, d in zip(configs, dicts, strict=True):
         same = [e for e, o in zip(dicts, configs, strict=True) if (o.env_id, o.algo) == (c.env_id, c.algo)]
-        ignore = RUN_ONLY | (SCHEDULE_ONLY | DEMO_ONLY if c.algo == "ddpg-her" else frozenset())
+        ignore = RUN_ONLY | (frozenset() if c.algo in IMITATION_ALGOS else SCHEDULE_ONLY | DEMO_ONLY)
         differ = sorted(k for k in d if k not in ignore and any(e[k] != d[k] for e in same))
         out.append(f"({', '.join(f'{k}={d[k]}' for k in differ)})" if differ else "")
     return out

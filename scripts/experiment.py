@@ -20,6 +20,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from learner.config import IMITATION_ALGOS
+
 ALGOS = ("goal-sagail", "goal-gail", "ddpgfd-her", "ddpg-her")
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +34,7 @@ def run_one(algo: str, seed: int, args) -> tuple[str, int, float, str]:
            "--quiet"]  # fmt: skip
     for override in args.set:
         cmd += ["--set", override]
-    if algo != "ddpg-her":
+    if algo in IMITATION_ALGOS:
         cmd += ["--demos", args.demos]
     if (run_dir / "checkpoint.pt").exists():
         cmd.append("--resume")
