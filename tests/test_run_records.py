@@ -58,7 +58,8 @@ LINES = {
         "goal-sagail (trivial_return=-2.0)", "goal-sagail (trivial_return=None)",
     },
     "HandManipulateEggRotate-v1": {
-        "ddpg-her (precision=bf16)", "ddpg-her (precision=fp32)", "ddpgfd-her",
+        "ddpg-her (precision=bf16)", "ddpg-her (precision=fp32)",
+        "ddpgfd-her (precision=bf16)", "ddpgfd-her (precision=fp32)",
         "goal-gail (precision=bf16)", "goal-gail (precision=fp32)",
         "goal-sagail (precision=bf16)", "goal-sagail (precision=fp32)",
     },
