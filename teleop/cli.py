@@ -1,14 +1,18 @@
 """`sagail`: one console entry point, a thin layer over the importable API.
 
 Each subcommand lives in its own module (imported lazily, so `sagail --help` does not load torch) with
-`add_arguments(parser)` and `run(args) -> int`. Errors the user can fix exit 2 with one line.
+`add_arguments(parser)` and `run(args) -> int`. Errors the user can fix exit 2 with one line. Ctrl-C (exit
+130) and SIGTERM (exit 143: `kill`, a batch scheduler's preemption) stop a command the same way, through
+the paths that keep what is stored: the trainer's last checkpoint, the recorder's finished episodes.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("teleop.commands.record", "record demos from a hand source into MCAP files"),
@@ -24,6 +28,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 class UserError(Exception):
     """A problem with the user's input: printed as one line, exit status 2."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be: a job started in the background ignores SIGINT (the shell sets
+    it so), which leaves `kill` as the way to stop it, and it must not lose more than Ctrl-C does."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated
 
 
 def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, dict]:
@@ -47,8 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
     try:
         return int(modules[args.command].run(args) or 0)
+    except Terminated:
+        print(f"sagail {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"sagail {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -56,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"sagail {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,10 @@ and env) the synthetic -> record -> export -> re-record round trip."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -323,6 +325,36 @@ def test_ctrl_c_keeps_what_was_done(tmp_path, monkeypatch):
     monkeypatch.setattr(HoldPatternSource, "read", orig)
     res = record(cfg(tmp_path, [8, 8, 8], resume=True))
     assert (res.attempted, res.kept) == (3, 3) and res.session["status"] == "complete"
+
+
+def test_sigterm_stops_like_ctrl_c(tmp_path):
+    """`kill` on a background `sagail record` (where SIGINT is ignored): exit 143 with one line, the session
+    marked interrupted, no partial file, and --resume carries on."""
+    out = tmp_path / "rec"
+    argv = [sys.executable, "-m", "teleop.cli", "record", "--source", "synthetic", "--generator", "grasp",
+            "--out", str(out), "--episode-length", "20"]  # fmt: skip
+    proc = subprocess.Popen([*argv, "--episodes", "100000"], stderr=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "session.json").exists() and json.loads((out / "session.json").read_text())["attempted"]:
+                break
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "sagail record: terminated (SIGTERM)"
+    session = json.loads((out / "session.json").read_text())
+    assert session["status"] == "interrupted" and 1 <= session["attempted"] < 100000
+    assert not list(out.glob("*.partial"))
+    done = session["attempted"]
+    resumed = subprocess.run([*argv, "--episodes", str(done + 1), "--resume"], capture_output=True, text=True,
+                             timeout=120, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr
+    assert json.loads((out / "session.json").read_text())["attempted"] == done + 1
 
 
 def test_resume_adopts_a_file_written_before_session_json(tmp_path):
