@@ -330,11 +330,10 @@ def test_ctrl_c_keeps_what_was_done(tmp_path, monkeypatch):
 def test_sigterm_stops_like_ctrl_c(tmp_path):
     """`kill` on a background `sagail record` (where SIGINT is ignored): exit 143 with one line, the session
     marked interrupted, no partial file, and --resume carries on."""
-    out = tmp_path / "rec"
+    out, root = tmp_path / "rec", Path(__file__).resolve().parents[1]
     argv = [sys.executable, "-m", "teleop.cli", "record", "--source", "synthetic", "--generator", "grasp",
             "--out", str(out), "--episode-length", "20"]  # fmt: skip
-    proc = subprocess.Popen([*argv, "--episodes", "100000"], stderr=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    proc = subprocess.Popen([*argv, "--episodes", "100000"], stderr=subprocess.PIPE, text=True, cwd=root)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
@@ -352,7 +351,7 @@ def test_sigterm_stops_like_ctrl_c(tmp_path):
     assert not list(out.glob("*.partial"))
     done = session["attempted"]
     resumed = subprocess.run([*argv, "--episodes", str(done + 1), "--resume"], capture_output=True, text=True,
-                             timeout=120, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+                             timeout=120, cwd=root)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr
     assert json.loads((out / "session.json").read_text())["attempted"] == done + 1
 
