@@ -47,10 +47,13 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    cfg = read_config(args.run_dir)
-    if cfg.algo != "ddpgfd-her":
-        raise SystemExit(f"{args.run_dir}: a {cfg.algo} run; the Q-filter is DDPGfD+HER's")
-    trainer = Trainer(cfg, resume=True)
+    try:
+        cfg = read_config(args.run_dir)
+        if cfg.algo != "ddpgfd-her":
+            raise ValueError(f"{args.run_dir}: a {cfg.algo} run; the Q-filter is DDPGfD+HER's")
+        trainer = Trainer(cfg, resume=True)
+    except (OSError, ValueError) as e:  # CheckpointError is a ValueError
+        raise SystemExit(f"qfilter_precision: {e}") from None
     try:
         rng = np.random.default_rng(args.seed)
         rows = []
