@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from learner.ddpg import q_filter_mask
 from learner.her import sample_her
 from learner.trainer import Trainer, read_config
 
@@ -35,7 +36,8 @@ def filter_decisions(agent, batch, precision: str) -> tuple[torch.Tensor, torch.
             q_demo, q_pi = agent.critic(o, g, u), agent.critic(o, g, pi)
     finally:
         agent.critic.net.precision = trained
-    return (q_demo > q_pi).squeeze(-1), (q_demo - q_pi).abs().squeeze(-1)
+    every_demo = torch.ones_like(q_demo, dtype=torch.bool)
+    return q_filter_mask(q_demo, q_pi, every_demo), (q_demo - q_pi).abs()
 
 
 def main() -> None:
@@ -46,11 +48,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
     try:
         cfg = read_config(args.run_dir)
         if cfg.algo != "ddpgfd-her":
             raise ValueError(f"{args.run_dir}: a {cfg.algo} run; the Q-filter is DDPGfD+HER's")
+        cfg.torch_threads = args.threads  # the Trainer sets torch's threads from its config
         trainer = Trainer(cfg, resume=True)
     except (OSError, ValueError) as e:  # CheckpointError is a ValueError
         raise SystemExit(f"qfilter_precision: {e}") from None
