@@ -5,7 +5,8 @@
 Times one DDPG update (critic + actor step) and one discriminator update on synthetic normalised inputs
 of FetchPush's sizes (obs 25, goal 3, action 4; `--obs/--goal/--act` for others), alternating the two
 precisions round by round so machine noise hits both alike; prints the medians and their ratio. It also
-reports how far bf16's Q values are from fp32's for the same weights (the price of the speed). Whether a
+reports how far bf16's Q values are from fp32's for the same weights (the price of the speed), and what
+DDPGfD's update in bf16 pays for making its Q-filter's comparison in fp32 (`q_filter_precision`). Whether a
 run learns as well in bf16 is a training question: compare a run with `--set precision=bf16` against its
 fp32 twin (docs/results.md).
 """
@@ -71,8 +72,18 @@ def main(argv=None) -> int:
         agents[prec] = DDPG(*d, 1.0, DDPGParams(hidden=args.hidden, layers=args.layers, precision=prec))
         discs[prec] = Discriminator(*d, 1.0, args.hidden, args.layers, precision=prec)
 
+    # DDPGfD in bf16, its Q-filter's comparison in bf16 (as trained) or recomputed in fp32 (q_filter_precision)
+    demo = rng.random(n) < 0.5
+    fd = {}
+    for filt in ("bf16", "fp32"):
+        torch.manual_seed(0)
+        fd[filt] = DDPG(*d, 1.0, DDPGParams(hidden=args.hidden, layers=args.layers, precision="bf16", bc_loss=True,
+                                            q_filter_precision=filt))  # fmt: skip
+
     times: dict[tuple[str, str], list[float]] = {}
     for _ in range(args.repeats):
+        for filt, a in fd.items():
+            times.setdefault(("ddpgfd", filt), []).append(timed(lambda a=a: a.update(tr, tr.r, demo), args.per_round))
         for prec in ("fp32", "bf16"):
             a, disc = agents[prec], discs[prec]
             times.setdefault(("ddpg", prec), []).append(timed(lambda a=a: a.update(tr, tr.r), args.per_round))
@@ -90,6 +101,9 @@ def main(argv=None) -> int:
     for key, label in labels.items():
         f32, b16 = (statistics.median(times[(key, p)]) for p in ("fp32", "bf16"))
         print(f"{label:<28} fp32 {f32 * 1e3:8.2f} ms   bf16 {b16 * 1e3:8.2f} ms   x{f32 / b16:5.2f}")
+    b16, f32 = (statistics.median(times[("ddpgfd", p)]) for p in ("bf16", "fp32"))
+    print(f"{'DDPGfD update, bf16 nets':<28} Q-filter bf16 {b16 * 1e3:8.2f} ms   Q-filter fp32 {f32 * 1e3:8.2f} ms   "
+          f"x{f32 / b16:5.2f} slower")  # fmt: skip
 
     # the same weights in both precisions: how far apart are the Q values?
     fp32, bf16 = agents["fp32"].critic, DDPG(*d, 1.0, DDPGParams(hidden=args.hidden, layers=args.layers,

@@ -5,9 +5,10 @@
 RUN_DIR is a `sagail train --algo ddpgfd-her` run folder with its checkpoint. From the run's own expert
 buffer it draws demo batches as training does (HER relabelling, 5,120 a batch), takes the policy's action
 under the run's precision, and makes the filter's comparison Q(s, a_demo) > Q(s, pi(s)) twice with the
-same critic weights: under bf16 autocast (what a bf16 run trains with) and in fp32. It prints both pass
-rates, the share of samples on which the two disagree, and the median |Q(s, a_demo) - Q(s, pi(s))| in fp32:
-when that gap is below bf16's rounding of the hidden activations, the bf16 filter is close to a coin flip.
+same critic weights: under bf16 autocast (what a bf16 run trains with, unless it sets
+`q_filter_precision=fp32`) and in fp32. It prints both pass rates, the share of samples on which the two
+disagree, and the median |Q(s, a_demo) - Q(s, pi(s))| in fp32: when that gap is below bf16's rounding of the
+hidden activations, the bf16 filter is close to a coin flip.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import torch
 
 from learner.ddpg import q_filter_mask
 from learner.her import sample_her
+from learner.networks import run_in
 from learner.trainer import Trainer, read_config
 
 
@@ -28,14 +30,9 @@ def filter_decisions(agent, batch, precision: str) -> tuple[torch.Tensor, torch.
     """The Q-filter's pass mask and |Q_demo - Q_pi| with the critic run in `precision` (weights unchanged)."""
     o, g = agent.norm_og(batch.o, batch.g)
     u = torch.as_tensor(batch.u, dtype=torch.float32, device=agent.device)
-    trained = agent.critic.net.precision
-    agent.critic.net.precision = precision
-    try:
-        with torch.no_grad():
-            pi = agent.actor(o, g)
-            q_demo, q_pi = agent.critic(o, g, u), agent.critic(o, g, pi)
-    finally:
-        agent.critic.net.precision = trained
+    with torch.no_grad(), run_in(agent.critic, precision):
+        pi = agent.actor(o, g)
+        q_demo, q_pi = agent.critic(o, g, u), agent.critic(o, g, pi)
     every_demo = torch.ones_like(q_demo, dtype=torch.bool)
     return q_filter_mask(q_demo, q_pi, every_demo), (q_demo - q_pi).abs()
 
@@ -68,7 +65,8 @@ def main() -> None:
     finally:
         trainer.close()
     med = [statistics.median(col) for col in zip(*rows, strict=True)]
-    print(f"{args.run_dir} (trained in {cfg.precision}, {args.batches} demo batches of {args.batch}): "
+    trained = f"{cfg.precision}, its filter in {cfg.q_filter_precision or cfg.precision}"
+    print(f"{args.run_dir} (trained in {trained}, {args.batches} demo batches of {args.batch}): "
           f"pass bf16 {med[0]:.3f}, pass fp32 {med[1]:.3f}, disagree {med[2]:.3f}, "
           f"median |Q_demo - Q_pi| in fp32 {med[3]:.2e}")  # fmt: skip
 

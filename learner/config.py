@@ -75,6 +75,7 @@ class TrainConfig:
     ddpgfd_mode: str = "bc"  # "bc": BC loss + Q-filter (Nair et al.); "preload": demos in R_B only
     prm_loss_weight: float = 1e-3
     aux_loss_weight: float = 1.0 / 128
+    q_filter_precision: str | None = None  # None: the nets' precision; "fp32": the filter's Q values in fp32
     # GAIL reward and schedules
     gail_mix: str = "paper"  # "paper": (1-d) r + d D; "add": r + d D (authors' code)
     delta_schedule: str = "linear"  # linear | success | constant
@@ -110,6 +111,8 @@ class TrainConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        if self.q_filter_precision not in (None, *PRECISIONS):
+            raise ValueError(f"q_filter_precision={self.q_filter_precision!r} is not one of {', '.join(PRECISIONS)}")
         for name in ("epochs", "n_cycles", "episodes_per_cycle", "num_envs", "batch_size", "n_test_episodes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1")

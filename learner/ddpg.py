@@ -6,6 +6,8 @@ loss (Q(s, g, a) - y)^2. Actor: -Q(s, g, pi(s, g)) + action_l2 * (pi / max_u)^2.
 al.'s DDPGfD, in OpenAI's weighting): actor loss = prm_w * that + aux_w * sum over demo samples where the
 Q-filter passes of ||pi(s, g) - a_demo||^2; the Q-filter keeps a demo action only where the critic
 rates it above the policy's own, Q(s, g, a_demo) > Q(s, g, pi(s, g)), so bad demos stop pulling.
+`q_filter_precision="fp32"` makes that comparison in fp32 in a bf16 run: late in training the two Q values
+differ by less than bf16's rounding, and the filter turns into a coin flip (results 2.5).
 Target nets are Polyak averaged, theta' <- polyak theta' + (1 - polyak) theta.
 """
 
@@ -18,7 +20,7 @@ import numpy as np
 import torch
 
 from learner.her import Transitions
-from learner.networks import Actor, QNetwork
+from learner.networks import Actor, QNetwork, run_in
 from learner.normalizer import Normalizer
 
 
@@ -37,6 +39,7 @@ class DDPGParams:
     bc_loss: bool = False
     prm_loss_weight: float = 1e-3
     aux_loss_weight: float = 1.0 / 128
+    q_filter_precision: str | None = None  # None: as the nets; "fp32": the filter's two Q values in fp32
     clip_obs: float = 200.0
     norm_clip: float = 5.0
     norm_eps: float = 1e-2
@@ -118,7 +121,10 @@ class DDPG:
         if self.p.bc_loss and is_demo is not None and is_demo.any():
             demo = torch.as_tensor(is_demo, device=dev)
             with torch.no_grad():
-                mask = q_filter_mask(self.critic(o, g, u), q_pi.detach(), demo)
+                own = self.p.q_filter_precision in (None, self.p.precision)
+                with run_in(self.critic, self.p.q_filter_precision):
+                    q_pi_filter = q_pi.detach() if own else self.critic(o, g, pi.detach())
+                    mask = q_filter_mask(self.critic(o, g, u), q_pi_filter, demo)
             cloning = bc_loss(pi, u, mask)
             actor_loss = self.p.prm_loss_weight * rl_loss + self.p.aux_loss_weight * cloning
             stats["train/bc_loss"] = cloning.item()

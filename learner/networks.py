@@ -12,6 +12,9 @@ setting, never mixed within a comparison. The module layout (and so the state_di
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 import torch
 from torch import nn
 
@@ -41,6 +44,24 @@ class MLP(nn.Sequential):
             for module in body:
                 x = module(x)
         return head(x.float())
+
+
+@contextlib.contextmanager
+def run_in(module: nn.Module, precision: str | None) -> Iterator[nn.Module]:
+    """Within the block every MLP inside `module` computes in `precision` (None: as built), same weights.
+
+    For a comparison a bf16 run makes that rounding decides (DDPGfD's Q-filter: results 2.5)."""
+    mlps = [m for m in module.modules() if isinstance(m, MLP)]
+    built = [m.precision for m in mlps]
+    if precision is not None and precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r} is not one of {', '.join(PRECISIONS)}")
+    try:
+        for m in mlps:
+            m.precision = precision or m.precision
+        yield module
+    finally:
+        for m, p in zip(mlps, built, strict=True):
+            m.precision = p
 
 
 class Actor(nn.Module):

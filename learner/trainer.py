@@ -239,7 +239,7 @@ class Trainer:
             action_l2=cfg.action_l2, hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision,
             q_lo=-1.0 / (1.0 - cfg.gamma), q_hi=q_hi, bc_loss=cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "bc",
             prm_loss_weight=cfg.prm_loss_weight, aux_loss_weight=cfg.aux_loss_weight, clip_obs=cfg.clip_obs,
-            norm_clip=cfg.norm_clip,
+            norm_clip=cfg.norm_clip, q_filter_precision=cfg.q_filter_precision,
         )  # fmt: skip
         self.agent = DDPG(*dims, info.max_u, params, device)
         self.disc = (

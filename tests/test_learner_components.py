@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+import learner.ddpg
 from learner.buffer import EpisodeBuffer
 from learner.compare import DEMO_ONLY, summarize, variant_labels
 from learner.config import TrainConfig
@@ -14,7 +17,7 @@ from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import gail_reward
 from learner.envs import C_COMB_DEFAULT, env_info, goal_spec_from_env, make_env
 from learner.her import future_p, gather, her_indices, sample_her
-from learner.networks import MLP, QNetwork
+from learner.networks import MLP, QNetwork, run_in
 from learner.normalizer import Normalizer
 from learner.schedules import Schedule
 from learner.selection import Route, combined_distance, select_for_expert
@@ -330,6 +333,49 @@ def test_ddpg_update_with_bc_reports_q_filter():
     stats = agent.update(tr, tr.r, np.arange(32) < 16)
     assert {"train/critic_loss", "train/actor_loss", "train/bc_loss", "train/q_filter_pass"} <= set(stats)
     assert 0.0 <= stats["train/q_filter_pass"] <= 1.0
+
+
+@pytest.mark.parametrize("filter_precision", [None, "fp32"])
+def test_q_filter_compares_in_its_own_precision_in_a_bf16_run(monkeypatch, filter_precision):
+    """q_filter_precision="fp32" in a bf16 run: the filter's Q(s, a_demo) and Q(s, pi(s)) are the fp32
+    values of the just-stepped critic (same weights); left unset, the bf16 ones the run trains with."""
+    rng = np.random.default_rng(0)
+    buf = EpisodeBuffer(4, 3, 3, 3, 2)
+    buf.add(rng.normal(size=(4, 4, 3)), rng.normal(size=(4, 4, 3)), rng.normal(size=(4, 3, 3)),
+            rng.uniform(-1, 1, (4, 3, 2)), np.zeros(4))  # fmt: skip
+    tr = sample_her(buf, 64, rng, POS.reward)
+    torch.manual_seed(0)
+    agent = DDPG(3, 3, 2, 1.0, DDPGParams(hidden=64, layers=2, precision="bf16", bc_loss=True,
+                                          q_filter_precision=filter_precision))  # fmt: skip
+    actor_before = copy.deepcopy(agent.actor)
+    seen = {}
+    real_mask = learner.ddpg.q_filter_mask
+    monkeypatch.setattr(
+        learner.ddpg, "q_filter_mask", lambda qd, qp, d: seen.update(qd=qd, qp=qp) or real_mask(qd, qp, d)
+    )
+    agent.update(tr, tr.r, np.arange(64) < 32)
+    o, g = agent.norm_og(tr.o, tr.g)
+    u = torch.as_tensor(tr.u, dtype=torch.float32)
+    with torch.no_grad(), run_in(agent.critic, filter_precision or "bf16"):  # the actor step leaves the critic
+        expect_demo, expect_pi = agent.critic(o, g, u), agent.critic(o, g, actor_before(o, g))
+    assert torch.equal(seen["qd"], expect_demo) and torch.equal(seen["qp"], expect_pi)
+    assert all(m.precision == "bf16" for m in agent.critic.modules() if isinstance(m, MLP))  # restored
+
+
+def test_run_in_switches_precision_within_the_block_only():
+    torch.manual_seed(0)
+    fp32, bf16 = QNetwork(25, 3, 4, 1.0, 64, 2), QNetwork(25, 3, 4, 1.0, 64, 2, precision="bf16")
+    bf16.load_state_dict(fp32.state_dict())
+    x = [torch.randn(256, n) for n in (25, 3, 4)]
+    with torch.no_grad():
+        with run_in(bf16, "fp32"):
+            assert torch.equal(bf16(*x), fp32(*x))
+        assert not torch.equal(bf16(*x), fp32(*x))
+        with run_in(bf16, None):
+            assert not torch.equal(bf16(*x), fp32(*x))
+    with pytest.raises(ValueError, match="precision='fp16' is not one of fp32, bf16"):
+        with run_in(bf16, "fp16"):
+            pass
 
 
 def test_actor_step_skips_the_critic_gradients_with_the_same_numbers(monkeypatch):

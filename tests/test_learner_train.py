@@ -218,6 +218,10 @@ def test_config_presets_and_overrides():
     assert parse_override("precision=bf16") == ("precision", "bf16")
     with pytest.raises(ValueError, match="precision='fp16' is not one of fp32, bf16"):
         make_config("smoke", precision="fp16")
+    assert parse_override("q_filter_precision=fp32") == ("q_filter_precision", "fp32")
+    assert make_config("smoke").q_filter_precision is None  # the filter as the nets, unless asked
+    with pytest.raises(ValueError, match="q_filter_precision='fp16' is not one of fp32, bf16"):
+        make_config("smoke", q_filter_precision="fp16")
 
 
 # -- CLI ------------------------------------------------------------------------------------------------
