@@ -6,8 +6,8 @@ loss (Q(s, g, a) - y)^2. Actor: -Q(s, g, pi(s, g)) + action_l2 * (pi / max_u)^2.
 al.'s DDPGfD, in OpenAI's weighting): actor loss = prm_w * that + aux_w * sum over demo samples where the
 Q-filter passes of ||pi(s, g) - a_demo||^2; the Q-filter keeps a demo action only where the critic
 rates it above the policy's own, Q(s, g, a_demo) > Q(s, g, pi(s, g)), so bad demos stop pulling.
-`q_filter_precision="fp32"` makes that comparison in fp32 in a bf16 run: late in training the two Q values
-differ by less than bf16's rounding, and the filter turns into a coin flip (results 2.5).
+`q_filter_precision="fp32"` makes that comparison in fp32 in a bf16 run: the two Q values mostly differ by
+less than bf16's rounding, so a bf16 filter passes about twice fp32's share of demos (results 2.5).
 Target nets are Polyak averaged, theta' <- polyak theta' + (1 - polyak) theta.
 """
 

@@ -50,7 +50,7 @@ class MLP(nn.Sequential):
 def run_in(module: nn.Module, precision: str | None) -> Iterator[nn.Module]:
     """Within the block every MLP inside `module` computes in `precision` (None: as built), same weights.
 
-    For a comparison a bf16 run makes that rounding decides (DDPGfD's Q-filter: results 2.5)."""
+    For a decision that bf16 rounding would otherwise make (DDPGfD's Q-filter: results 2.5)."""
     mlps = [m for m in module.modules() if isinstance(m, MLP)]
     built = [m.precision for m in mlps]
     if precision is not None and precision not in PRECISIONS:
