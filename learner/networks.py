@@ -21,12 +21,16 @@ from torch import nn
 from learner.config import PRECISIONS
 
 
+def check_precision(precision: str) -> None:
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r} is not one of {', '.join(PRECISIONS)}")
+
+
 class MLP(nn.Sequential):
     """Linear-ReLU stack; with precision "bf16" all but the output layer run under bf16 autocast."""
 
     def __init__(self, n_in: int, n_out: int, hidden: int = 256, layers: int = 4, precision: str = "fp32"):
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision={precision!r} is not one of {', '.join(PRECISIONS)}")
+        check_precision(precision)
         mods: list[nn.Module] = []
         d = n_in
         for _ in range(layers):
@@ -53,8 +57,8 @@ def run_in(module: nn.Module, precision: str | None) -> Iterator[nn.Module]:
     For a decision that bf16 rounding would otherwise make (DDPGfD's Q-filter: results 2.5)."""
     mlps = [m for m in module.modules() if isinstance(m, MLP)]
     built = [m.precision for m in mlps]
-    if precision is not None and precision not in PRECISIONS:
-        raise ValueError(f"precision={precision!r} is not one of {', '.join(PRECISIONS)}")
+    if precision is not None:
+        check_precision(precision)
     try:
         for m in mlps:
             m.precision = precision or m.precision
