@@ -48,8 +48,10 @@ def test_record_loads_and_agrees_with_its_metrics(record):
 LINES = {
     "FetchPush-v4": {
         "ddpg-her (precision=bf16)", "ddpg-her (precision=fp32)",
-        "ddpgfd-her (precision=bf16, q_filter_precision=None)", "ddpgfd-her (precision=bf16, q_filter_precision=fp32)",
-        "ddpgfd-her (precision=fp32, q_filter_precision=None)",
+        "ddpgfd-her (ddpgfd_mode=bc, precision=bf16, q_filter_precision=None)",
+        "ddpgfd-her (ddpgfd_mode=bc, precision=bf16, q_filter_precision=fp32)",
+        "ddpgfd-her (ddpgfd_mode=bc, precision=fp32, q_filter_precision=None)",
+        "ddpgfd-her (ddpgfd_mode=preload, precision=bf16, q_filter_precision=None)",
         "goal-gail (precision=bf16)", "goal-gail (precision=fp32)",
         "goal-sagail (precision=bf16, trivial_return=-2.0)", "goal-sagail (precision=bf16, trivial_return=None)",
         "goal-sagail (precision=fp32, trivial_return=-2.0)", "goal-sagail (precision=fp32, trivial_return=None)",
