@@ -35,6 +35,12 @@ GAIL_ALGOS = ("goal-gail", "goal-sagail")
 PRECISIONS = ("fp32", "bf16")  # of the networks' hidden layers (learner.networks.MLP)
 
 
+def check_choice(name: str, value, allowed) -> None:
+    """One line naming the setting, the bad value and what is allowed (None passes where `allowed` has it)."""
+    if value not in allowed:
+        raise ValueError(f"{name}={value!r} is not one of {', '.join(a for a in allowed if a is not None)}")
+
+
 @dataclass
 class TrainConfig:
     algo: str = "ddpg-her"
@@ -107,12 +113,10 @@ class TrainConfig:
             "expert_fraction_schedule": ("linear", "success", "constant"),
             "expert_fraction_floor": ("blend", "union", "none"), "device": ("cpu", "cuda", "auto"),
             "precision": PRECISIONS,
+            "q_filter_precision": (None, *PRECISIONS),
         }  # fmt: skip
         for name, allowed in choices.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
-        if self.q_filter_precision not in (None, *PRECISIONS):
-            raise ValueError(f"q_filter_precision={self.q_filter_precision!r} is not one of {', '.join(PRECISIONS)}")
+            check_choice(name, getattr(self, name), allowed)
         for name in ("epochs", "n_cycles", "episodes_per_cycle", "num_envs", "batch_size", "n_test_episodes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1")

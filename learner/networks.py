@@ -18,12 +18,11 @@ from collections.abc import Iterator
 import torch
 from torch import nn
 
-from learner.config import PRECISIONS
+from learner.config import PRECISIONS, check_choice
 
 
 def check_precision(precision: str) -> None:
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision={precision!r} is not one of {', '.join(PRECISIONS)}")
+    check_choice("precision", precision, PRECISIONS)
 
 
 class MLP(nn.Sequential):
