@@ -37,22 +37,24 @@ def _writer():
 
 def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None, seed: int = 12345,
                  only_successful: bool = False, num_envs: int | None = None, epoch: int | None = None,
-                 keep: int | None = None, created: str | None = None) -> EvalResult:  # fmt: skip
+                 keep: int | None = None, created: str | None = None,
+                 env_id: str | None = None) -> EvalResult:  # fmt: skip
     """Run the policy (the latest, or the snapshot after `epoch`) on `episodes` episodes. With `keep`, stop
     once that many episodes have been recorded (a demo set of a fixed size from a policy that succeeds
     only sometimes); `episodes` is then the most that are attempted. A recorded set gets a session.json
     with the recorder's keys (every attempt, its goal distance, kept or why not), so `sagail analyze`
     reports its kept rate as it does for human sets. `created` fixes the files' time stamp (byte-equal
-    sets from equal runs)."""
+    sets from equal runs). `env_id` runs the policy on another env of the same sizes (`build_policy`)."""
     if keep is not None and (record is None or keep < 1):
         raise ValueError("keep needs record and must be at least 1")
-    cfg, info, agent = build_policy(run_dir, epoch)
+    cfg, info, agent = build_policy(run_dir, epoch, env_id)
     write_episode = _writer() if record is not None else None
     n_envs = max(1, min(episodes, num_envs or cfg.num_envs))
-    envs = [make_env(cfg.env_id) for _ in range(n_envs)]
+    envs = [make_env(info.env_id) for _ in range(n_envs)]
     rng = np.random.default_rng(seed)
     successes, returns, recorded, attempts = [], [], [], []
     source = f"policy:{cfg.algo}:{Path(run_dir).name}" + (f":epoch-{epoch}" if epoch is not None else "")
+    source += f":trained-on-{cfg.env_id}" if info.env_id != cfg.env_id else ""
     out = Path(record) if record is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -68,7 +70,7 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
             take = write_episode is not None and (ok or not only_successful)
             path = out / f"episode_{k:06d}.mcap" if take else None
             if take:
-                write_episode(path, batch.to_episode(i, cfg.env_id, ep_seed, source, f"{k:06d}", created))
+                write_episode(path, batch.to_episode(i, info.env_id, ep_seed, source, f"{k:06d}", created))
                 recorded.append(path)
             attempts.append({
                 "attempt": k, "seed": ep_seed, "length": info.horizon, "kept": take,
@@ -81,7 +83,7 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
         for env in envs:
             env.close()
     if out is not None:
-        _write_session(out, attempts, source, cfg.env_id, seed, episodes)
+        _write_session(out, attempts, source, info.env_id, seed, episodes)
     return EvalResult(len(attempts), float(np.mean(successes)), float(np.mean(returns)), recorded)
 
 

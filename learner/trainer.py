@@ -606,16 +606,20 @@ def read_snapshot(run_dir, epoch: int) -> dict:
     return _load_state(path, "policy snapshot")
 
 
-def build_policy(run_dir, epoch: int | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
+def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
     """The trained agent of a run folder (for `sagail evaluate` and demo generation): the latest one, or the
-    policy saved after `epoch` (1-based, as in metrics.csv)."""
+    policy saved after `epoch` (1-based, as in metrics.csv). `env_id` runs it on another goal env with the
+    same observation, goal and action sizes (EggRotate's policy on BlockRotateXYZ: a sibling-task expert);
+    the config stays the run's, the info is that of the env the policy runs on."""
     state = read_checkpoint(Path(run_dir)) if epoch is None else read_snapshot(run_dir, epoch)
     cfg = TrainConfig.from_dict(state["config"])
-    env = make_env(cfg.env_id)
-    try:
-        info = env_info(env, cfg.env_id)
-    finally:
-        env.close()
+    trained = _env_info(cfg.env_id)
+    info = trained
+    if env_id is not None and env_id != cfg.env_id:
+        info = _env_info(env_id)
+        have, want = _sizes(info), _sizes(trained)
+        if have != want:
+            raise ValueError(f"{run_dir}: its policy was trained on {cfg.env_id} ({want}); {env_id} has {have}")
     params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision, clip_obs=cfg.clip_obs,
                         norm_clip=cfg.norm_clip)  # fmt: skip
     agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
@@ -624,3 +628,16 @@ def build_policy(run_dir, epoch: int | None = None) -> tuple[TrainConfig, EnvInf
     else:
         agent.load_policy_state_dict(state["agent"])
     return cfg, info, agent
+
+
+def _env_info(env_id: str) -> EnvInfo:
+    env = make_env(env_id)
+    try:
+        return env_info(env, env_id)
+    finally:
+        env.close()
+
+
+def _sizes(info: EnvInfo) -> str:
+    u = f"{info.max_u:g}"
+    return f"observation {info.obs_dim}, goal {info.goal_dim}, action {info.act_dim} in [-{u}, {u}]"

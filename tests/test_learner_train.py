@@ -70,6 +70,32 @@ def test_run_folder_contract(tmp_path, demos):
         assert sum(phases) <= float(row["epoch_time_s"]) + 5e-4 * (len(phases) + 1) + 1e-9
 
 
+def test_a_policy_runs_on_a_sibling_env_of_the_same_sizes_only(tmp_path):
+    """`sagail evaluate --env`: a policy records demos on another env with the same sizes (the EggRotate
+    expert on BlockRotateXYZ); the files and session name the env they ran on and the one it was trained on.
+    An env of other sizes is refused in one line, before anything is written."""
+    import gymnasium as gym
+
+    from learner.demos import load_demo_dir
+    from learner.evaluate import evaluate_run
+
+    if "PointReachSlow-v0" not in gym.registry:
+        gym.register("PointReachSlow-v0", entry_point="learner.toy_env:PointReachEnv", max_episode_steps=20,
+                     kwargs={"horizon": 20, "step": 0.02})  # fmt: skip
+    train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=1))
+    res = evaluate_run(tmp_path / "run", episodes=6, record=tmp_path / "set", env_id="PointReachSlow-v0")
+    session = json.loads((tmp_path / "set" / "session.json").read_text())
+    assert session["settings"]["env_id"] == "PointReachSlow-v0" and res.episodes == 6
+    assert session["settings"]["source"].endswith(":trained-on-PointReach-v0")
+    assert {ep.metadata["env_id"] for ep in load_demo_dir(tmp_path / "set")} == {"PointReachSlow-v0"}
+    same = evaluate_run(tmp_path / "run", episodes=6, seed=5, env_id=ENV)
+    assert same == evaluate_run(tmp_path / "run", episodes=6, seed=5)  # its own env: the plain evaluation
+    with pytest.raises(ValueError, match=r"trained on PointReach-v0 \(observation 3, goal 3.*ToyRotate-v0 has"):
+        evaluate_run(tmp_path / "run", episodes=2, record=tmp_path / "refused", env_id="ToyRotate-v0")
+    assert not (tmp_path / "refused").exists()
+    assert main(["evaluate", str(tmp_path / "run"), "--episodes", "2", "--env", "ToyRotate-v0"]) != 0
+
+
 def test_policy_snapshots_and_expert_demos_from_an_epoch(tmp_path, demos):
     """An expert is taken at the epoch whose success is middling: the snapshot after epoch 1 acts as the
     policy did then, and `evaluate --epoch 1 --record --keep N` stops at N kept, with a session.json."""

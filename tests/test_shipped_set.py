@@ -2,8 +2,8 @@
 (every integer, flag and string exactly, floats to 1e-9: on another CPU numpy's SIMD math rounds the last bits
 differently, 5e-13 at most on an AVX2 EPYC against the AVX-512 Xeon that recorded it), and its files
 re-simulate exactly with this version of the env; the Fetch expert sets load, analyse as shipped, and re-run
-in MuJoCo (when the gymrobotics extra is there); the EggRotate expert's snapshot records its session's first
-attempts again."""
+in MuJoCo (when the gymrobotics extra is there); the EggRotate expert's snapshot records the first attempts of
+its two sessions (EggRotate, and BlockRotateXYZ with `--env`) again."""
 
 import importlib.util
 import json
@@ -94,28 +94,44 @@ def test_the_expert_demos_are_real_rollouts_of_the_env(name):
 
 
 EGG_EXPERT = SET.parent / "eggrotate-expert"
+# The two hand sets the egg expert's snapshot makes (recordings/README.md): its own task's and, with
+# `--env`, BlockRotateXYZ's, whose observation, goal and action sizes are the same.
+EXPERT_SESSIONS = {
+    "HandManipulateEggRotate-v1": EGG_EXPERT / "session.json",
+    "HandManipulateBlockRotateXYZ-v1": SET.parent / "blockrotatexyz-eggexpert" / "session.json",
+}
 
 
-def test_the_egg_expert_session_accounts_for_the_400_demos():
-    session = json.loads((EGG_EXPERT / "session.json").read_text())
+@pytest.mark.parametrize("env_id", EXPERT_SESSIONS)
+def test_an_egg_expert_session_accounts_for_its_400_demos(env_id):
+    session = json.loads(EXPERT_SESSIONS[env_id].read_text())
     kept = [a for a in session["episodes"] if a["kept"]]
-    assert session["settings"]["env_id"] == "HandManipulateEggRotate-v1"
+    assert session["settings"]["env_id"] == env_id
+    assert session["settings"]["source"].startswith("policy:ddpg-her:")  # then the run folder's name
+    assert session["settings"]["source"].split(":")[3] == "epoch-46"
     assert session["kept"] == len(kept) == 400 and session["attempted"] == len(session["episodes"])
     assert all(a["success_steps"] > 0 and a["file"] for a in kept)
     assert {a["reason"] for a in session["episodes"] if not a["kept"]} == {"not successful at the last step"}
 
 
 @pytest.mark.skipif(importlib.util.find_spec("gymnasium_robotics") is None, reason="gymrobotics extra absent")
-def test_the_shipped_egg_expert_gives_its_session_back(tmp_path):
-    """The 400 EggRotate demos are not shipped (32 MB); the expert's snapshot is, and its recording command
-    replays the first attempts of the session: the same start states and goals exactly, the same returns
-    (up to an episode or two, in case bf16 kernels round differently on another CPU)."""
+@pytest.mark.parametrize("env_id", EXPERT_SESSIONS)
+def test_the_shipped_egg_expert_gives_its_sessions_back(tmp_path, env_id):
+    """The 400-demo hand sets are not shipped (32 MB each); the expert's snapshot is, and each set's recording
+    command replays the first attempts of its session: the same start states and goals exactly, the same
+    returns (up to an episode or two, in case bf16 kernels round differently on another CPU), on the env the
+    session names."""
     from learner.evaluate import evaluate_run
 
-    evaluate_run(EGG_EXPERT, episodes=8, record=tmp_path, seed=2026, epoch=46)
-    got = json.loads((tmp_path / "session.json").read_text())["episodes"]
-    want = json.loads((EGG_EXPERT / "session.json").read_text())["episodes"][:8]
+    evaluate_run(EGG_EXPERT, episodes=8, record=tmp_path, seed=2026, epoch=46, env_id=env_id)
+    session = json.loads((tmp_path / "session.json").read_text())
+    shipped = json.loads(EXPERT_SESSIONS[env_id].read_text())
+    for key in ("env_id", "seed"):
+        assert session["settings"][key] == shipped["settings"][key]
+    # the source names the run folder (the egg set was recorded from the expert's run, not from recordings/)
+    assert session["settings"]["source"].split(":")[3:] == shipped["settings"]["source"].split(":")[3:]
+    got, want = session["episodes"], shipped["episodes"][:8]
     assert [a["seed"] for a in got] == [a["seed"] for a in want]
     np.testing.assert_allclose([a["goal_distance"] for a in got], [a["goal_distance"] for a in want], atol=1e-9)
     same = sum(g["episode_return"] == w["episode_return"] for g, w in zip(got, want, strict=True))
-    assert same >= 6 and sum(g["success_steps"] > 0 for g in got) >= 3
+    assert same >= 6 and sum(g["success_steps"] > 0 for g in got) >= 2

@@ -12,6 +12,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only-successful", action="store_true", help="with --record: keep successful ones")
     p.add_argument("--seed", type=int, default=12345)
     p.add_argument("--epoch", type=int, help="the policy saved after this epoch (default: the latest)")
+    p.add_argument("--env", metavar="ID", help="run the policy on this env instead (same obs/goal/action sizes)")
     p.add_argument(
         "--keep",
         type=int,
@@ -28,7 +29,7 @@ def run(args) -> int:
     if args.keep is not None and not args.record:
         raise ValueError("--keep needs --record DIR")
     res = evaluate_run(args.run_dir, args.episodes, args.record, args.seed, args.only_successful,
-                       epoch=args.epoch, keep=args.keep)  # fmt: skip
+                       epoch=args.epoch, keep=args.keep, env_id=args.env)  # fmt: skip
     print(f"episodes {res.episodes} success_rate {res.success_rate:.3f} mean_return {res.mean_return:.2f}")
     if args.record:
         print(f"recorded {len(res.recorded)} episodes into {args.record}")
