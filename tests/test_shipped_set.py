@@ -134,4 +134,6 @@ def test_the_shipped_egg_expert_gives_its_sessions_back(tmp_path, env_id):
     assert [a["seed"] for a in got] == [a["seed"] for a in want]
     np.testing.assert_allclose([a["goal_distance"] for a in got], [a["goal_distance"] for a in want], atol=1e-9)
     same = sum(g["episode_return"] == w["episode_return"] for g, w in zip(got, want, strict=True))
-    assert same >= 6 and sum(g["success_steps"] > 0 for g in got) >= 2
+    # at most one of the attempts that reached the goal in the session may miss it here (egg 4, block 3 of 8)
+    reached = sum(w["success_steps"] > 0 for w in want)
+    assert same >= 6 and sum(g["success_steps"] > 0 for g in got) >= reached - 1
