@@ -66,6 +66,7 @@ LINES = {
         "goal-gail (precision=bf16)", "goal-gail (precision=fp32)",
         "goal-sagail (precision=bf16)", "goal-sagail (precision=fp32)",
     },
+    "HandManipulateBlockRotateXYZ-v1": {"ddpg-her", "goal-sagail"},
 }  # fmt: skip
 
 
