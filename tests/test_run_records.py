@@ -66,7 +66,7 @@ LINES = {
         "goal-gail (precision=bf16)", "goal-gail (precision=fp32)",
         "goal-sagail (precision=bf16)", "goal-sagail (precision=fp32)",
     },
-    "HandManipulateBlockRotateXYZ-v1": {"ddpg-her", "goal-sagail"},
+    "HandManipulateBlockRotateXYZ-v1": {"ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail"},
 }  # fmt: skip
 
 
