@@ -3,7 +3,7 @@
 The synthetic teleoperator (hand mode) drives `sagail record` for a few episodes while every Leap frame it
 emits is kept, as `leap-live` keeps what the Leap service sent; the frames are then written as a
 leapjs-playback recording (format 1, lz-string). Replaying that file with the same seed,
-`sagail record --source leap-replay --input recordings/leap/teleop-session.json.lz --seed 7 --episodes 4`,
+`sagail record --source leap-replay --input recordings/leap/teleop-session.json.lz --seed 8 --episodes 4`,
 records the same episodes again: the session is reproducible from its raw hand stream.
 Usage: python recordings/make_leap_session.py
 """
@@ -18,7 +18,7 @@ from teleop.record import RecordConfig, record
 from teleop.sources.base import Source, make_source, register
 
 OUT = Path(__file__).parent / "leap" / "teleop-session.json.lz"
-SEED, EPISODES = 7, 4
+SEED, EPISODES = 8, 4
 FRAMES: list = []
 
 

@@ -57,14 +57,18 @@ pb = _import_pybullet()
 class PhysicsConfig:
     """Simulation settings; the defaults are the tuned ones (see README, 'Physics settings')."""
 
-    # 10 substeps of 4 ms make the 25 Hz control step. Gymnasium-Robotics uses 20 x 2 ms; here 4 ms
-    # steps with the servo rate below track as well and step 1.7-2x faster (benchmarks/physics_sweep.py).
-    timestep: float = 0.004  # s
-    substeps: int = 10
+    # 4 substeps of 10 ms make the 25 Hz control step. Gymnasium-Robotics uses 20 x 2 ms; with the servo
+    # rate below, 10 ms substeps hold, reach and track as well and step ~2x faster than 10 x 4 ms
+    # (benchmarks/physics_sweep.py); at 13 ms the servo oscillates.
+    timestep: float = 0.010  # s
+    substeps: int = 4
     solver_iterations: int = 15
     # PyBullet's POSITION_CONTROL gain is a per-substep error-correction fraction; stated per second so
-    # that changing the substep length keeps the servo's time constant (25/s -> 0.05 at 2 ms).
-    servo_rate: float = 25.0
+    # that changing the substep length keeps the servo's time constant (10/s -> 0.1 at 10 ms). 10/s is
+    # the MuJoCo hand's: its position actuators (kp 1, joint damping 0.1; wrist kp 5, damping 0.5) are
+    # overdamped with a 0.1 s time constant. A stiffer servo (25/s) made exploration noise shake the block
+    # off the fingers and tumble it, and DDPG+HER did not learn the task (benchmarks/learnability_probe.py).
+    servo_rate: float = 10.0
     velocity_gain: float = 1.0
     block_half_size: float = 0.025  # m
     block_density: float = 567.0  # kg/m^3
@@ -135,6 +139,10 @@ class HandPhysics:
             plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=self.client)
             self.floor = pb.createMultiBody(0, plane, basePosition=[0, 0, c.floor_height],
                                             physicsClientId=self.client)  # fmt: skip
+            # The floor only catches the block: the hand never reaches it, and its ~25 links against an
+            # infinite plane were broadphase pairs every substep (trajectories are bit-identical without).
+            pb.setCollisionFilterGroupMask(self.floor, -1, 2, 2, physicsClientId=self.client)
+            pb.setCollisionFilterGroupMask(self.block, -1, 3, 3, physicsClientId=self.client)
 
     # -- construction ---------------------------------------------------------------------------------
     def _make_block(self) -> int:

@@ -23,7 +23,17 @@ def shared_dir() -> Path:
 @pytest.fixture(scope="session")
 def marks():
     """scripts/compare_marks.py as a module (a script, not part of a package)."""
-    spec = importlib.util.spec_from_file_location("compare_marks", ROOT / "scripts" / "compare_marks.py")
+    return _script_module(ROOT / "scripts" / "compare_marks.py")
+
+
+@pytest.fixture(scope="session")
+def learnability_probe():
+    """benchmarks/learnability_probe.py as a module."""
+    return _script_module(ROOT / "benchmarks" / "learnability_probe.py")
+
+
+def _script_module(path):
+    spec = importlib.util.spec_from_file_location(path.stem, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 import shadowhand_env
 from shadowhand_env import joints as J
-from shadowhand_env.physics import HandPhysics
+from shadowhand_env.physics import HandPhysics, PhysicsConfig
 from shadowhand_env.rotations import yaw
 
 IDS = list(shadowhand_env.ENV_IDS)
@@ -142,12 +142,34 @@ def test_joint_tracking_across_the_range_without_the_block():
     for a0, a1 in zip(starts, goals, strict=True):
         ph.set_joint_positions(J.actuators_to_joints(J.action_to_targets(a0)))
         target = J.actuators_to_joints(J.action_to_targets(a1))
-        for _ in range(10):
+        # The servo's time constant is 0.1 s, the MuJoCo hand's: a full-range command settles within
+        # 15 control steps (0.6 s) and then stays there (no oscillation).
+        for _ in range(15):
             ph.command(target)
             ph.step()
         err = np.abs(ph.joint_state()[0] - target)
         assert err.max() < 0.05, f"{J.JOINT_NAMES[int(err.argmax())]} off by {err.max():.3f} rad"
+        for _ in range(10):
+            ph.command(target)
+            ph.step()
+        later = np.abs(ph.joint_state()[0] - target)
+        assert later.max() <= err.max() + 1e-3, f"{J.JOINT_NAMES[int(later.argmax())]} moved away from its target"
     ph.close()
+
+
+EARLIER_PHYSICS = PhysicsConfig(servo_rate=25.0, substeps=10, timestep=0.004)
+
+
+@pytest.mark.parametrize(
+    ("cfg", "learnable"), [(PhysicsConfig(), True), (EARLIER_PHYSICS, False)], ids=["default", "stiff"]
+)
+def test_exploration_keeps_the_block_on_the_hand_and_flat(learnability_probe, cfg, learnable):
+    """What made DDPG+HER learn the Z task (docs/results.md): under DDPG's initial exploration (actions
+    around the range centres) the MuJoCo hand keeps the block on the hand and within ~25 deg of flat. A
+    servo much stiffer than MuJoCo's (25/s: the earlier setting) shakes it off and tumbles it."""
+    r = learnability_probe.probe("ShadowHandBlockRotateZ-v0", "ddpg", 12, physics=cfg)
+    calm = r["on_palm_end"] == 1.0 and r["tilt_deg"] < 40.0
+    assert calm == learnable, r
 
 
 def test_the_block_can_be_turned_about_the_vertical_axis():
