@@ -79,7 +79,8 @@ class _Timers:
 
 def profile_algo(algo: str, args, timers: _Timers) -> dict:
     from learner.config import make_config
-    from learner.trainer import PHASE_COLUMNS, Trainer
+    from learner.runs import PHASE_COLUMNS
+    from learner.trainer import Trainer
 
     with tempfile.TemporaryDirectory() as tmp:
         overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,

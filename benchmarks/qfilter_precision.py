@@ -23,7 +23,8 @@ import torch
 from learner.ddpg import q_filter_mask
 from learner.her import sample_her
 from learner.networks import run_in
-from learner.trainer import Trainer, read_config
+from learner.runs import read_config
+from learner.trainer import Trainer
 
 
 def filter_decisions(agent, batch, precision: str) -> tuple[torch.Tensor, torch.Tensor]:

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from learner.config import IMITATION_ALGOS
-from learner.trainer import atomic_write, read_config, read_metrics, save_figure, steps_axis
+from learner.plots import save_figure, steps_axis
+from learner.runs import atomic_write, read_config, read_metrics
 
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
 RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})

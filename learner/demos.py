@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learner.runs import build_policy
 from teleop.episodes import Episode
 
 
@@ -97,8 +98,6 @@ def generate_demos(
 
 def generate_demos_from_run(run_dir, n_episodes: int, seed: int = 0, **kwargs) -> list[Episode]:
     """Demos from a trained run's deterministic policy (for a stronger expert set than the humans')."""
-    from learner.trainer import build_policy
-
     cfg, _info, agent = build_policy(run_dir)
     return generate_demos(cfg.env_id, lambda o, ag, g: agent.act(o, g), n_episodes, seed,
                           source=f"policy:{cfg.algo}:{run_dir}", **kwargs)  # fmt: skip

@@ -16,7 +16,7 @@ import numpy as np
 
 from learner.envs import make_env
 from learner.rollout import seeded_episodes
-from learner.trainer import atomic_write, build_policy
+from learner.runs import atomic_write, build_policy
 
 
 @dataclass

@@ -21,10 +21,6 @@ only in where demos go and which terms are on, so they share this one loop:
 
 from __future__ import annotations
 
-import csv
-import io
-import json
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -39,40 +35,34 @@ from learner.ddpg import DDPG, DDPGParams
 from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
 from learner.envpool import make_env_group
-from learner.envs import C_COMB_DEFAULT, EnvInfo, env_info, make_env
+from learner.envs import C_COMB_DEFAULT, env_info
 from learner.her import concat, future_p, gather, her_indices, sample_her
+from learner.plots import plot_learning_curve
 from learner.rollout import EpisodeBatch, concat_batches, seeded_batches
+from learner.runs import (
+    CHECKPOINT,
+    FORMAT,
+    METRICS,
+    PHASE_COLUMNS,
+    ROUTE_COLUMNS,
+    SNAPSHOTS,
+    CheckpointError,
+    atomic_write,
+    metrics_csv,
+    read_checkpoint,
+    save_state,
+)
 from learner.schedules import Schedule
 from learner.selection import Route, select_for_expert
 
-CHECKPOINT = "checkpoint.pt"
-SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
-METRICS = "metrics.csv"
-FORMAT = "goal-sagail-checkpoint/1"
 # what a resumed run takes from the caller; every other setting comes from its checkpoint. `demos` is not
 # compared: the checkpoint holds the demos, and the same folder may be named by another path
 RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "progress", "out", "demos"})
-ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
-PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
-COLUMNS = [
-    "epoch", "env_steps", "success_rate", "mean_return", "train_success_rate", "gail_weight",
-    "expert_batch_fraction", "expert_buffer_episodes", "agent_buffer_episodes", *ROUTE_COLUMNS,
-    "critic_loss", "actor_loss", "q_mean", "bc_loss", "q_filter_pass", "disc_loss", "disc_expert_acc",
-    "disc_agent_acc", "wall_time_s", "epoch_time_s", *PHASE_COLUMNS,
-]  # fmt: skip
-TIME_COLUMNS = ("wall_time_s", "epoch_time_s", *PHASE_COLUMNS)
-"""Wall-clock columns: machine-dependent, so left out of determinism checks. The phase columns say where an
-epoch's time went: collecting episodes (env steps and policy inference), routing/storing/normalisers,
-discriminator updates, policy updates (HER sampling, GAIL reward, DDPG step) and the evaluation."""
 _STAT_COLUMNS = {
     "critic_loss": "train/critic_loss", "actor_loss": "train/actor_loss", "q_mean": "train/q_mean",
     "bc_loss": "train/bc_loss", "q_filter_pass": "train/q_filter_pass", "disc_loss": "disc/loss",
     "disc_expert_acc": "disc/expert_acc", "disc_agent_acc": "disc/agent_acc",
 }  # fmt: skip
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be resumed from; reported, never silently restarted."""
 
 
 @dataclass
@@ -91,75 +81,6 @@ def train(config: TrainConfig, demos=None, resume: bool = False, stop_after_epoc
     the saved settings win; `explicit` names the fields the caller set on purpose (the command line's
     --set, --seed), and one of those that differs from the saved run is refused rather than ignored."""
     return Trainer(config, demos=demos, resume=resume, explicit=explicit).run(stop_after_epoch)
-
-
-def _to_torch(obj):
-    """Checkpoint payload as tensors/containers only, so it loads with torch.load(weights_only=True)."""
-    if isinstance(obj, np.ndarray):
-        return torch.from_numpy(np.ascontiguousarray(obj))
-    if isinstance(obj, dict):
-        return {k: _to_torch(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(_to_torch(v) for v in obj)
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def steps_label(x: float, _pos=None) -> str:
-    """An env-step tick as 200k / 1.2M: raw counts run together once a run passes a few hundred thousand steps."""
-    if abs(x) >= 1e6:
-        return f"{x / 1e6:g}M"
-    return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
-
-
-def steps_axis(ax) -> None:
-    """Label the x axis of an env-step plot in steps, ticks as `steps_label` writes them."""
-    from matplotlib.ticker import FuncFormatter
-
-    ax.set_xlabel("env steps")
-    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
-
-
-def save_figure(fig, path: Path) -> None:
-    """A matplotlib figure as PNG, written atomically, and closed."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write(Path(path), buf.getvalue())
-
-
-def _atomic_torch_save(obj: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
-    os.replace(tmp, path)
-
-
-def _load_state(path: Path, what: str, lead: str = "") -> dict:
-    """A checkpoint or policy snapshot, checked for our format; any failure is one CheckpointError line."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds for a damaged file
-        why = (str(exc).strip().splitlines() or [""])[0][:200]
-        raise CheckpointError(f"{lead}{path} is unreadable ({type(exc).__name__}: {why})") from exc
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise CheckpointError(f"{lead}{path} is not a {FORMAT} {what}")
-    return state
-
-
-def read_checkpoint(run_dir: Path) -> dict:
-    path = Path(run_dir) / CHECKPOINT
-    if not path.exists():
-        raise CheckpointError(f"cannot resume: no {CHECKPOINT} in {run_dir}")
-    return _load_state(path, "checkpoint", "cannot resume: ")
 
 
 def _cpu_has_bf16() -> bool:
@@ -458,12 +379,12 @@ class Trainer:
             "agent": self.agent.state_dict(), "disc": self.disc.state_dict() if self.disc else None,
             "R_B": self.R_B.state_dict(), "R_E": self.R_E.state_dict() if self.R_E is not None else None,
         }  # fmt: skip
-        _atomic_torch_save(state, self.run_dir / CHECKPOINT)
+        save_state(state, self.run_dir / CHECKPOINT)
         (self.run_dir / SNAPSHOTS).mkdir(exist_ok=True)
         snap = {"format": FORMAT, "config": self.cfg.to_dict(), "epoch": self.epoch,
                 "success_rate": self.last_success, "agent": self.agent.policy_state_dict()}  # fmt: skip
-        _atomic_torch_save(snap, self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}.pt")
-        atomic_write(self.run_dir / METRICS, _metrics_csv(self.metrics).encode())
+        save_state(snap, self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}.pt")
+        atomic_write(self.run_dir / METRICS, metrics_csv(self.metrics).encode())
         try:
             plot_learning_curve(self.metrics, self.run_dir / "learning_curve.png", self.cfg.algo)
         except Exception as exc:  # a plot must never kill a run
@@ -556,88 +477,3 @@ def _push(stats: dict, values: dict) -> None:
 def _hms(seconds: float) -> str:
     s = int(seconds)
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
-
-
-def _metrics_csv(rows: list[dict]) -> str:
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: _fmt(row.get(k, "")) for k in COLUMNS})
-    return out.getvalue()
-
-
-def _fmt(v):
-    return repr(float(v)) if isinstance(v, float) else v
-
-
-def read_metrics(run_dir) -> list[dict]:
-    with open(Path(run_dir) / METRICS, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def read_config(run_dir) -> TrainConfig:
-    path = Path(run_dir) / "config.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
-    return TrainConfig.from_dict(json.loads(path.read_text()))
-
-
-def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
-    ax.plot([float(r["env_steps"]) for r in rows], [float(r["success_rate"]) for r in rows], marker="o", ms=3)
-    ax.set(ylabel="success rate", ylim=(-0.02, 1.02), title=title)
-    steps_axis(ax)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure(fig, path)
-
-
-def read_snapshot(run_dir, epoch: int) -> dict:
-    path = Path(run_dir) / SNAPSHOTS / f"epoch-{epoch:04d}.pt"
-    if not path.exists():
-        have = sorted(p.stem.removeprefix("epoch-") for p in (Path(run_dir) / SNAPSHOTS).glob("epoch-*.pt"))
-        raise CheckpointError(f"no policy snapshot for epoch {epoch} in {run_dir} (have: {', '.join(have) or 'none'})")
-    return _load_state(path, "policy snapshot")
-
-
-def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
-    """The trained agent of a run folder (for `sagail evaluate` and demo generation): the latest one, or the
-    policy saved after `epoch` (1-based, as in metrics.csv). `env_id` runs it on another goal env with the
-    same observation, goal and action sizes (EggRotate's policy on BlockRotateXYZ: a sibling-task expert);
-    the config stays the run's, the info is that of the env the policy runs on."""
-    state = read_checkpoint(Path(run_dir)) if epoch is None else read_snapshot(run_dir, epoch)
-    cfg = TrainConfig.from_dict(state["config"])
-    trained = _env_info(cfg.env_id)
-    info = trained
-    if env_id is not None and env_id != cfg.env_id:
-        info = _env_info(env_id)
-        have, want = _sizes(info), _sizes(trained)
-        if have != want:
-            raise ValueError(f"{run_dir}: its policy was trained on {cfg.env_id} ({want}); {env_id} has {have}")
-    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision, clip_obs=cfg.clip_obs,
-                        norm_clip=cfg.norm_clip)  # fmt: skip
-    agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
-    if epoch is None:
-        agent.load_state_dict(state["agent"])
-    else:
-        agent.load_policy_state_dict(state["agent"])
-    return cfg, info, agent
-
-
-def _env_info(env_id: str) -> EnvInfo:
-    env = make_env(env_id)
-    try:
-        return env_info(env, env_id)
-    finally:
-        env.close()
-
-
-def _sizes(info: EnvInfo) -> str:
-    u = f"{info.max_u:g}"
-    return f"observation {info.obs_dim}, goal {info.goal_dim}, action {info.act_dim} in [-{u}, {u}]"

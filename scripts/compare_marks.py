@@ -22,7 +22,7 @@ from collections import defaultdict
 import numpy as np
 
 from learner.compare import variant_settings
-from learner.trainer import read_config, read_metrics
+from learner.runs import read_config, read_metrics
 
 NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
 

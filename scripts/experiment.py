@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_one(algo: str, seed: int, args) -> tuple[str, int, float, str]:
     """One `sagail train` run, its output appended to OUT/ALGO-sSEED.log; on failure, the log's last line."""
     run_dir = Path(args.out) / f"{algo}-s{seed}"
-    cmd = [sys.executable, "-m", "teleop.cli", "train", "--algo", algo, "--env", args.env, "--preset", args.preset,
+    cmd = [sys.executable, "-m", "sagail.cli", "train", "--algo", algo, "--env", args.env, "--preset", args.preset,
            "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(run_dir), "--threads", str(args.threads),
            "--quiet"]  # fmt: skip
     for override in args.set:
@@ -76,7 +76,7 @@ def main() -> int:
     if not runs:
         print(f"no run in {args.out} has logged an epoch yet: nothing to compare", flush=True)
         return 1
-    subprocess.call([sys.executable, "-m", "teleop.cli", "compare", *runs, "--out", str(Path(args.out) / "compare")],
+    subprocess.call([sys.executable, "-m", "sagail.cli", "compare", *runs, "--out", str(Path(args.out) / "compare")],
                     cwd=ROOT)  # fmt: skip
     return 1 if failed else 0
 

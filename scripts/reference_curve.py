@@ -49,7 +49,8 @@ def main(argv=None) -> int:
     ap.add_argument("--floor-episodes", type=int, default=200, help="episodes for the zero-action floor (0: skip)")
     args = ap.parse_args(argv)
 
-    from learner.trainer import read_config, read_metrics, save_figure
+    from learner.plots import save_figure
+    from learner.runs import read_config, read_metrics
 
     cfg, rows = read_config(args.run_dir), read_metrics(args.run_dir)
     steps_per_paper_epoch = 50 * 40 * (int(rows[0]["env_steps"]) // (cfg.n_cycles * cfg.episodes_per_cycle))

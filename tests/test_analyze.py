@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from sagail.cli import main
 from shadowhand_env.rotations import from_axis_angle
 from teleop.analyze import (
     GOAL_DISTANCE_BIN_EDGES,
@@ -20,7 +21,6 @@ from teleop.analyze import (
     hold_arrays,
     session_report,
 )
-from teleop.cli import main
 from teleop.episodes import Episode
 from teleop.hold import hold_stats
 from teleop.mcap_io import write_episode

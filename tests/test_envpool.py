@@ -10,8 +10,9 @@ import pytest
 from learner.config import make_config
 from learner.envpool import EnvPool, make_env_group
 from learner.rollout import rollout_episodes, seeded_batches
+from learner.runs import TIME_COLUMNS
 from learner.toy_env import scripted_expert
-from learner.trainer import TIME_COLUMNS, train
+from learner.trainer import train
 
 ENV = "PointReach-v0"
 

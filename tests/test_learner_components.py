@@ -519,7 +519,7 @@ def test_compare_lines_split_by_settings_that_change_learning():
 
 
 def test_steps_label_keeps_plot_ticks_short():
-    from learner.trainer import steps_label
+    from learner.plots import steps_label
 
     assert [steps_label(x) for x in (0, 500, 20_000, 200_000, 1_000_000, 1_200_000)] == [
         "0", "500", "20k", "200k", "1M", "1.2M"

@@ -13,9 +13,10 @@ import torch
 
 from learner.config import AUTHORS_OPTIONS, PRESETS, make_config, parse_override
 from learner.demos import generate_demos, validate_demos
+from learner.runs import PHASE_COLUMNS, TIME_COLUMNS, CheckpointError
 from learner.toy_env import scripted_expert
-from learner.trainer import PHASE_COLUMNS, TIME_COLUMNS, CheckpointError, Trainer, train
-from teleop.cli import main
+from learner.trainer import Trainer, train
+from sagail.cli import main
 
 torch.set_num_threads(1)
 ENV = "PointReach-v0"
@@ -100,7 +101,7 @@ def test_policy_snapshots_and_expert_demos_from_an_epoch(tmp_path, demos):
     """An expert is taken at the epoch whose success is middling: the snapshot after epoch 1 acts as the
     policy did then, and `evaluate --epoch 1 --record --keep N` stops at N kept, with a session.json."""
     from learner.evaluate import evaluate_run
-    from learner.trainer import build_policy
+    from learner.runs import build_policy
 
     train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=1))
     _, info, then = build_policy(tmp_path / "run")

@@ -17,10 +17,10 @@ from gymnasium import spaces
 from mcap.reader import make_reader
 from test_mcap_io import validate
 
+from sagail.cli import main as cli_main
 from shadowhand_env import rotations
 from shadowhand_env.goals import BLOCK_ROTATION
 from shadowhand_env.joints import JOINT_INDEX, JOINT_NAMES, N_JOINTS, action_to_targets, actuators_to_joints
-from teleop.cli import main as cli_main
 from teleop.frames import JointFrame
 from teleop.hold import hold_stats
 from teleop.mcap_io import load_episodes
@@ -331,7 +331,7 @@ def test_sigterm_stops_like_ctrl_c(tmp_path):
     """`kill` on a background `sagail record` (where SIGINT is ignored): exit 143 with one line, the session
     marked interrupted, no partial file, and --resume carries on."""
     out, root = tmp_path / "rec", Path(__file__).resolve().parents[1]
-    argv = [sys.executable, "-m", "teleop.cli", "record", "--source", "synthetic", "--generator", "grasp",
+    argv = [sys.executable, "-m", "sagail.cli", "record", "--source", "synthetic", "--generator", "grasp",
             "--out", str(out), "--episode-length", "20"]  # fmt: skip
     proc = subprocess.Popen([*argv, "--episodes", "100000"], stderr=subprocess.PIPE, text=True, cwd=root)
     try:

@@ -4,7 +4,7 @@ import json
 
 from test_sources import FIXTURES, fixture_lines, leap_server
 
-from teleop.cli import main
+from sagail.cli import main
 
 
 def _attempts(folder):

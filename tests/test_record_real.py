@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from teleop.cli import main as cli_main
+from sagail.cli import main as cli_main
 from teleop.export import export_joint_stream
 from teleop.joint_stream import read_joint_stream
 from teleop.mcap_io import load_episodes, read_messages

@@ -8,10 +8,10 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
+from sagail.cli import main
 from shadowhand_env import joints as J
 from shadowhand_env.goals import rotation_distance
 from shadowhand_env.kinematics import BODIES
-from teleop.cli import main
 from teleop.episodes import Episode
 from teleop.mcap_io import read_episode, write_episode
 from teleop.replay import (

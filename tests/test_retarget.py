@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sagail.cli import main as cli_main
 from shadowhand_env.block_env import rest_joint_positions
 from shadowhand_env.joints import JOINT_HIGH, JOINT_INDEX, JOINT_LOW, JOINT_NAMES, N_JOINTS
-from teleop.cli import main as cli_main
 from teleop.frames import HandFrame
 from teleop.joint_stream import read_joint_stream
 from teleop.leap import HandArrays, load_recording, pack_hands

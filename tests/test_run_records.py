@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from learner.compare import variant_labels
+from learner.runs import read_config, read_metrics
 from learner.schedules import Schedule
-from learner.trainer import read_config, read_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 HERE = ROOT / "docs" / "results" / "runs"

@@ -13,10 +13,10 @@ import pytest
 from mcap.reader import make_reader
 
 import shadowhand_env  # noqa: F401  (registers the env ids)
+from sagail.cli import main as cli_main
 from shadowhand_env import joints as J
 from shadowhand_env import rotations
 from shadowhand_env.goals import rotation_distance
-from teleop.cli import main as cli_main
 from teleop.frames import HandFrame, JointFrame
 from teleop.hold import hold_stats
 from teleop.record import RecordConfig, record

@@ -14,9 +14,9 @@ import sys
 import time
 from pathlib import Path
 
-from teleop.cli import UserError
+from sagail.errors import UserError
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_SET = ROOT / "recordings" / "teleop-z-200"
 LEAP_SESSION = ROOT / "recordings" / "leap" / "teleop-session.json.lz"
 LEAP_SEED, LEAP_EPISODES = 7, 4  # the seed and length the session file was made with

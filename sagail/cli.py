@@ -14,20 +14,18 @@ import signal
 import sys
 import threading
 
+from sagail.errors import UserError
+
 COMMANDS: dict[str, tuple[str, str]] = {
-    "record": ("teleop.commands.record", "record demos from a hand source into MCAP files"),
-    "retarget": ("teleop.commands.retarget", "turn a hand recording into a joint-stream file"),
-    "replay": ("teleop.commands.replay", "replay demos in rerun"),
-    "analyze": ("teleop.commands.analyze", "the demo-distribution analysis"),
-    "train": ("learner.commands.train", "train DDPG+HER, DDPGfD+HER, Goal-GAIL or Goal-SAGAIL"),
-    "evaluate": ("learner.commands.evaluate", "evaluate a trained run"),
-    "compare": ("learner.commands.compare", "compare runs: learning curves and a table"),
-    "demo": ("teleop.commands.demo", "the quickstart: the whole pipeline on embedded defaults"),
+    "record": ("sagail.record", "record demos from a hand source into MCAP files"),
+    "retarget": ("sagail.retarget", "turn a hand recording into a joint-stream file"),
+    "replay": ("sagail.replay", "replay demos in rerun"),
+    "analyze": ("sagail.analyze", "the demo-distribution analysis"),
+    "train": ("sagail.train", "train DDPG+HER, DDPGfD+HER, Goal-GAIL or Goal-SAGAIL"),
+    "evaluate": ("sagail.evaluate", "evaluate a trained run"),
+    "compare": ("sagail.compare", "compare runs: learning curves and a table"),
+    "demo": ("sagail.demo", "the quickstart: the whole pipeline on embedded defaults"),
 }
-
-
-class UserError(Exception):
-    """A problem with the user's input: printed as one line, exit status 2."""
 
 
 class Terminated(KeyboardInterrupt):

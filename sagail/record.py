@@ -6,7 +6,7 @@ import argparse
 import inspect
 import sys
 
-from teleop.cli import UserError
+from sagail.errors import UserError
 
 DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"  # = teleop.record.DEFAULT_ENV (not imported: --help stays light)
 DEFAULT_EPISODE_STEPS = 100  # the hand tasks' episode length

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from teleop.cli import UserError
+from sagail.errors import UserError
 from teleop.retarget import DEFAULT_ALPHA, retarget_file
 
 

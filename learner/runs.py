@@ -1,0 +1,156 @@
+"""A run folder's files: config.json, metrics.csv, checkpoint.pt and the per-epoch policy snapshots.
+
+The trainer writes them and `evaluate`, `compare` and demo generation read them; their layout is known here
+only, so the training loop stays Algorithm 1 and readers need not import it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learner.config import TrainConfig
+from learner.ddpg import DDPG, DDPGParams
+from learner.envs import EnvInfo, env_info, make_env
+from learner.selection import Route
+
+CHECKPOINT = "checkpoint.pt"
+SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
+METRICS = "metrics.csv"
+FORMAT = "goal-sagail-checkpoint/1"
+ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
+PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
+COLUMNS = [
+    "epoch", "env_steps", "success_rate", "mean_return", "train_success_rate", "gail_weight",
+    "expert_batch_fraction", "expert_buffer_episodes", "agent_buffer_episodes", *ROUTE_COLUMNS,
+    "critic_loss", "actor_loss", "q_mean", "bc_loss", "q_filter_pass", "disc_loss", "disc_expert_acc",
+    "disc_agent_acc", "wall_time_s", "epoch_time_s", *PHASE_COLUMNS,
+]  # fmt: skip
+TIME_COLUMNS = ("wall_time_s", "epoch_time_s", *PHASE_COLUMNS)
+"""Wall-clock columns: machine-dependent, so left out of determinism checks. The phase columns say where an
+epoch's time went: collecting episodes (env steps and policy inference), routing/storing/normalisers,
+discriminator updates, policy updates (HER sampling, GAIL reward, DDPG step) and the evaluation."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be resumed from; reported, never silently restarted."""
+
+
+def _to_torch(obj):
+    """Checkpoint payload as tensors/containers only, so it loads with torch.load(weights_only=True)."""
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(obj))
+    if isinstance(obj, dict):
+        return {k: _to_torch(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_to_torch(v) for v in obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save_state(obj: dict, path: Path) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
+    os.replace(tmp, path)
+
+
+def _load_state(path: Path, what: str, lead: str = "") -> dict:
+    """A checkpoint or policy snapshot, checked for our format; any failure is one CheckpointError line."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a damaged file
+        why = (str(exc).strip().splitlines() or [""])[0][:200]
+        raise CheckpointError(f"{lead}{path} is unreadable ({type(exc).__name__}: {why})") from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise CheckpointError(f"{lead}{path} is not a {FORMAT} {what}")
+    return state
+
+
+def read_checkpoint(run_dir: Path) -> dict:
+    path = Path(run_dir) / CHECKPOINT
+    if not path.exists():
+        raise CheckpointError(f"cannot resume: no {CHECKPOINT} in {run_dir}")
+    return _load_state(path, "checkpoint", "cannot resume: ")
+
+
+def read_snapshot(run_dir, epoch: int) -> dict:
+    path = Path(run_dir) / SNAPSHOTS / f"epoch-{epoch:04d}.pt"
+    if not path.exists():
+        have = sorted(p.stem.removeprefix("epoch-") for p in (Path(run_dir) / SNAPSHOTS).glob("epoch-*.pt"))
+        raise CheckpointError(f"no policy snapshot for epoch {epoch} in {run_dir} (have: {', '.join(have) or 'none'})")
+    return _load_state(path, "policy snapshot")
+
+
+def metrics_csv(rows: list[dict]) -> str:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _fmt(row.get(k, "")) for k in COLUMNS})
+    return out.getvalue()
+
+
+def _fmt(v):
+    return repr(float(v)) if isinstance(v, float) else v
+
+
+def read_metrics(run_dir) -> list[dict]:
+    with open(Path(run_dir) / METRICS, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def read_config(run_dir) -> TrainConfig:
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
+    return TrainConfig.from_dict(json.loads(path.read_text()))
+
+
+def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
+    """The trained agent of a run folder (for `sagail evaluate` and demo generation): the latest one, or the
+    policy saved after `epoch` (1-based, as in metrics.csv). `env_id` runs it on another goal env with the
+    same observation, goal and action sizes (EggRotate's policy on BlockRotateXYZ: a sibling-task expert);
+    the config stays the run's, the info is that of the env the policy runs on."""
+    state = read_checkpoint(Path(run_dir)) if epoch is None else read_snapshot(run_dir, epoch)
+    cfg = TrainConfig.from_dict(state["config"])
+    trained = _env_info(cfg.env_id)
+    info = trained
+    if env_id is not None and env_id != cfg.env_id:
+        info = _env_info(env_id)
+        have, want = _sizes(info), _sizes(trained)
+        if have != want:
+            raise ValueError(f"{run_dir}: its policy was trained on {cfg.env_id} ({want}); {env_id} has {have}")
+    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision, clip_obs=cfg.clip_obs,
+                        norm_clip=cfg.norm_clip)  # fmt: skip
+    agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
+    if epoch is None:
+        agent.load_state_dict(state["agent"])
+    else:
+        agent.load_policy_state_dict(state["agent"])
+    return cfg, info, agent
+
+
+def _env_info(env_id: str) -> EnvInfo:
+    env = make_env(env_id)
+    try:
+        return env_info(env, env_id)
+    finally:
+        env.close()
+
+
+def _sizes(info: EnvInfo) -> str:
+    u = f"{info.max_u:g}"
+    return f"observation {info.obs_dim}, goal {info.goal_dim}, action {info.act_dim} in [-{u}, {u}]"
