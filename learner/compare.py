@@ -21,7 +21,8 @@ import numpy as np
 
 from learner.config import IMITATION_ALGOS
 from learner.plots import save_figure, steps_axis
-from learner.runs import atomic_write, read_config, read_metrics
+from learner.runs import read_config, read_metrics
+from shadowhand_env.files import atomic_write
 
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
 RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})

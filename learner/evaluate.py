@@ -16,7 +16,8 @@ import numpy as np
 
 from learner.envs import make_env
 from learner.rollout import seeded_episodes
-from learner.runs import atomic_write, build_policy
+from learner.runs import build_policy
+from shadowhand_env.files import atomic_write
 
 
 @dataclass

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-from learner.runs import atomic_write
+from shadowhand_env.files import atomic_write
 
 
 def steps_label(x: float, _pos=None) -> str:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ from learner.config import TrainConfig
 from learner.ddpg import DDPG, DDPGParams
 from learner.envs import EnvInfo, env_info, make_env
 from learner.selection import Route
+from shadowhand_env.files import atomic_path
 
 CHECKPOINT = "checkpoint.pt"
 SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
@@ -55,16 +55,9 @@ def _to_torch(obj):
     return obj
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def save_state(obj: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
 
 
 def _load_state(path: Path, what: str, lead: str = "") -> dict:

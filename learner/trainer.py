@@ -47,13 +47,13 @@ from learner.runs import (
     ROUTE_COLUMNS,
     SNAPSHOTS,
     CheckpointError,
-    atomic_write,
     metrics_csv,
     read_checkpoint,
     save_state,
 )
 from learner.schedules import Schedule
 from learner.selection import Route, select_for_expert
+from shadowhand_env.files import atomic_write
 
 # what a resumed run takes from the caller; every other setting comes from its checkpoint. `demos` is not
 # compared: the checkpoint holds the demos, and the same folder may be named by another path

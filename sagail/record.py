@@ -10,7 +10,6 @@ from sagail.errors import UserError
 
 DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"  # = teleop.record.DEFAULT_ENV (not imported: --help stays light)
 DEFAULT_EPISODE_STEPS = 100  # the hand tasks' episode length
-CONTROL_PERIOD_S = 0.04
 
 FLAG_KWARGS = {
     # flag -> the constructor parameter names a source may use for it, first match wins
@@ -124,12 +123,15 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
     elif options:
         raise UserError(f"source {name!r} takes no --option")
     if "duration_s" in params and episodes is not None:
+        from teleop.timing import CONTROL_PERIOD_S
+
         kwargs["duration_s"] = episodes * (args.episode_length or DEFAULT_EPISODE_STEPS) * CONTROL_PERIOD_S
     return kwargs
 
 
 def run(args: argparse.Namespace) -> int:
     from teleop.record import RecordConfig, record
+    from teleop.timing import CONTROL_RATE_HZ
 
     episodes = args.episodes
     if episodes is None and args.input is None:
@@ -153,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     reasons = ", ".join(f"{k}: {v}" for k, v in sorted(result.rejection_reasons.items())) or "none"
     print(
         f"record: {result.attempted} attempted, {result.kept} kept, {result.rejected} rejected ({reasons}); "
-        f"{rate:.0f} steps/s ({rate / 25:.1f}x real time) -> {result.out_dir}",
+        f"{rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time) -> {result.out_dir}",
         file=sys.stderr,
     )
     return 0

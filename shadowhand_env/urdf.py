@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shadowhand_env.files import atomic_write
 from shadowhand_env.kinematics import BODIES, Body, Shape
 from shadowhand_env.rotations import to_matrix
 
@@ -133,12 +134,7 @@ def generate_urdf() -> str:
 
 
 def write_urdf(path: Path = URDF_PATH) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".partial")
-    tmp.write_text(generate_urdf())
-    tmp.replace(path)
-    return path
+    return atomic_write(path, generate_urdf())
 
 
 if __name__ == "__main__":

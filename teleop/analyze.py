@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from shadowhand_env.files import atomic_path, atomic_write
 from shadowhand_env.goals import position_distance, rotation_distance
 from teleop.episodes import Episode
 
@@ -374,16 +375,10 @@ def analyze(targets: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *,
     summary["errors"] = [{"file": p, "reason": why} for s in sets for p, why in s.errors]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    atomic_write(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
     if plot:
         plot_distribution(sets, out / "distribution.png")
     return summary
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def plot_distribution(sets: Sequence[SetAnalysis], path: Path) -> Path:
@@ -428,10 +423,9 @@ def plot_distribution(sets: Sequence[SetAnalysis], path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".partial.png")
-    fig.savefig(tmp)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 

@@ -15,7 +15,8 @@ import os
 from pathlib import Path
 
 from teleop.frames import JointFrame
-from teleop.mcap_io import CONTROL_PERIOD_NS, load_episodes
+from teleop.mcap_io import load_episodes
+from teleop.timing import CONTROL_PERIOD_NS
 
 
 def export_joint_stream(

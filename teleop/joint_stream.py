@@ -26,16 +26,15 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from shadowhand_env.files import atomic_write
 from shadowhand_env.joints import ACTUATOR_NAMES, JOINT_NAMES, N_JOINTS, actuators_to_joints
+from teleop.errors import SourceError, read_text_file
 from teleop.frames import JointFrame
-from teleop.sources.base import SourceError, read_text_file
 
 QUAT_KEYS = ("initial_quat", "goal_quat")
 GOAL_COLUMNS = ("seed",) + tuple(f"{k}_{c}" for k in QUAT_KEYS for c in "wxyz")
@@ -65,22 +64,6 @@ def _r(x) -> str:
     if not math.isfinite(x):
         raise ValueError(f"joint stream values must be finite, got {x!r}")
     return repr(x)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write `text` to a temporary file beside `path`, fsync, rename: `path` is never half-written."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".partial")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _check_episodes(episodes: list[dict] | None) -> dict[int, dict]:
@@ -116,7 +99,7 @@ def write_joint_stream(path, frames, episodes: list[dict] | None = None) -> Path
         text = _jsonl_text(frames, eps)
     else:
         raise ValueError(f"{path}: joint-stream files end in .csv or .jsonl, not {suffix or 'nothing'!r}")
-    write_text_atomic(path, text)
+    atomic_write(path, text)
     return path
 
 

@@ -26,8 +26,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from shadowhand_env.files import atomic_write
+from teleop.errors import SourceError, read_text_file
 from teleop.frames import Digit, Hand, HandFrame
-from teleop.sources.base import SourceError, read_text_file
 
 KNOWN_FORMATS = (0.1, 1, 2)
 PROTOCOL_VERSION = 6
@@ -529,8 +530,6 @@ def write_playback(
     when `compress`), written atomically. For fixtures and synthetic sessions the browser player can show."""
     from lzstring import LZString
 
-    from teleop.joint_stream import write_text_atomic
-
     if format_version not in KNOWN_FORMATS:
         raise ValueError(f"format_version must be one of {KNOWN_FORMATS}")
     dicts = [frame_to_dict(f, decimals) for f in frames]
@@ -550,16 +549,14 @@ def write_playback(
     if compress:
         text = LZString.compressToBase64(text)
     path = Path(path)
-    write_text_atomic(path, text)
+    atomic_write(path, text)
     return path
 
 
 def write_stream(path, frames, decimals: int | None = None) -> Path:
     """HandFrames -> a WebSocket capture (the `{"version": 6}` header, then a frame a line), atomically."""
-    from teleop.joint_stream import write_text_atomic
-
     lines = [json.dumps({"version": PROTOCOL_VERSION})]
     lines += [json.dumps(frame_to_dict(f, decimals), separators=(",", ":")) for f in frames]
     path = Path(path)
-    write_text_atomic(path, "\n".join(lines) + "\n")
+    atomic_write(path, "\n".join(lines) + "\n")
     return path

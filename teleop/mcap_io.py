@@ -39,13 +39,13 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Metadata
 from mcap.writer import CompressionType, Writer
 
+from shadowhand_env.files import PARTIAL_SUFFIX, partial_path
 from shadowhand_env.joints import JOINT_NAMES
 from teleop.episodes import Episode
 from teleop.hold import hold_stats
+from teleop.timing import CONTROL_PERIOD_NS
 
 FORMAT = "goal-sagail-demo/1"
-PARTIAL_SUFFIX = ".partial"
-CONTROL_PERIOD_NS = 40_000_000  # 25 Hz: 20 substeps of 2 ms
 METADATA_NAME = "episode"
 
 STEP_TOPIC = "/step"
@@ -263,7 +263,7 @@ class DemoWriter:
         chunk_size: int = 1 << 23,
     ) -> None:
         self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
+        self.partial = partial_path(self.path)
         self.period_ns = int(period_ns)
         self._dims = (int(obs_dim), int(goal_dim), int(action_dim))
         self._steps = 0

@@ -29,12 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from shadowhand_env.files import PARTIAL_SUFFIX, atomic_write, partial_path
 from shadowhand_env.joints import JOINT_NAMES, N_JOINTS, joints_to_action
 from teleop.export import export_joint_stream
 from teleop.frames import HandFrame, JointFrame
 from teleop.hold import DEFAULT_HOLD_STEPS, hold_stats
-from teleop.mcap_io import CONTROL_PERIOD_NS, DemoWriter, load_episodes, project_version, utc_now
+from teleop.mcap_io import DemoWriter, load_episodes, project_version, utc_now
 from teleop.sources.base import Source, SourceError, make_source
+from teleop.timing import CONTROL_PERIOD_S, CONTROL_RATE_HZ
 
 SESSION_FILE = "session.json"
 SESSION_FORMAT = "goal-sagail-session/1"
@@ -154,9 +156,7 @@ def _episode_number(path: Path) -> int | None:
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
-    from teleop.joint_stream import write_text_atomic
-
-    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    atomic_write(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
 
 
 # ------------------------------------------------------------------------------------------ the feed
@@ -471,15 +471,17 @@ def record(config: RecordConfig) -> RecordResult:
         source.close()
         env.close()
         raise
-    # writes a killed run never finished: episode files and session.json's temporary (not a live stream's)
-    for stale in [*out.glob("episode_*.partial"), *out.glob(".session.json.*.partial")]:
-        stale.unlink()
+    # writes a killed run never finished: episode files and session.json's temporary (not a live stream's;
+    # `.session.json.*.partial` is how recorders before `shadowhand_env.files` named that temporary)
+    stale = (f"episode_*{PARTIAL_SUFFIX}", partial_path(SESSION_FILE).name, f".{SESSION_FILE}.*{PARTIAL_SUFFIX}")
+    for path in [p for pattern in stale for p in out.glob(pattern)]:
+        path.unlink()
     run_info = {"started": utc_now(), "resumed": bool(cfg.resume), "attempted": 0, "kept": 0}
     session["runs"].append(run_info)
     session["status"] = "recording"
     write_json_atomic(out / SESSION_FILE, session)
 
-    period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_NS / 1e9)) * 1e9))
+    period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
     length_default = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None) or 100
     plan = source.episodes()
     plan = None if plan is None else list(plan)
@@ -744,7 +746,7 @@ def _progress(o: EpisodeOutcome, session: dict, total: int | None, steps: int, e
     rate = steps / elapsed if elapsed > 0 else 0.0
     print(
         f"record: episode {o.attempt + 1}/{total or '?'} {verdict}; kept {session['kept']}, "
-        f"rejected {session['rejected']}; {rate:.0f} steps/s ({rate / 25:.1f}x real time)",
+        f"rejected {session['rejected']}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)",
         file=sys.stderr,
         flush=True,
     )

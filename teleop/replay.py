@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from shadowhand_env import joints as J
+from shadowhand_env.files import partial_path
 from shadowhand_env.goals import rotation_distance
 from shadowhand_env.kinematics import BODIES, MOUNT_EULER, MOUNT_POSITION
 from shadowhand_env.rotations import from_axis_angle, from_euler, multiply, normalize, rotate
@@ -54,7 +55,6 @@ TARGET_OFFSET = np.array([0.12, 0.0, 0.0])  # m: the target cube sits beside the
 # Leap (x right, y up, z toward the user; mm) -> world (z up, the user facing -y): x -> -x, y -> z, z -> y.
 LEAP_TO_WORLD = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 LEAP_OFFSET = np.array([0.3, 0.05, -0.2])  # m: where the Leap device sits, so a hovering hand is beside ours
-CONTROL_DT = 0.04  # s, 25 Hz
 
 _HAND_RGBA = (150, 150, 160, 255)
 _DISTAL_RGBA = (205, 205, 210, 255)
@@ -445,7 +445,7 @@ def replay(
     if save is not None:
         out = Path(save)
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".partial")
+        tmp = partial_path(out)
         rec.save(tmp, default_blueprint=bp)
     elif spawn:
         rec.spawn(default_blueprint=bp)

@@ -41,8 +41,10 @@ import time
 import numpy as np
 
 from shadowhand_env.joints import JOINT_HIGH, JOINT_INDEX, JOINT_LOW, N_JOINTS
+from teleop.errors import SourceError
 from teleop.frames import Hand, HandFrame, JointFrame
-from teleop.leap import HandArrays, pack_hands
+from teleop.joint_stream import write_joint_stream
+from teleop.leap import HandArrays, load_recording, pack_hands
 
 REFERENCE_DT_US = 10_000  # α is specified for 100 Hz input
 DEFAULT_ALPHA = 0.2
@@ -355,16 +357,11 @@ def retarget_file(
     Timestamps in the output are µs since the recording's first frame. `calibrate_frames` > 0 takes the
     first that many frames as the neutral-pose segment. Returns a summary dict (also what the CLI prints).
     """
-    from teleop.joint_stream import write_joint_stream
-    from teleop.leap import load_recording
-
     t0 = time.perf_counter()
     say = progress or (lambda msg: None)
     rec = load_recording(path, keep_raw=False)
     say(f"read {len(rec.frames)} frames ({rec.kind}, format {rec.format_version}) from {path}")
     if hand not in rec.sides():
-        from teleop.sources.base import SourceError
-
         seen = ", ".join(sorted(rec.sides())) or "none"
         raise SourceError(f"{path}: no {hand} hand in the recording (hands seen: {seen})")
     arrays = pack_hands(rec.frames, hand)

@@ -20,9 +20,14 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shadowhand_env.physics import PhysicsConfig
 from teleop.frames import Digit, Hand, HandFrame, JointFrame
 
-CONTROL_PERIOD_US = 40_000  # 25 Hz
+# The env's control period, read from the physics (not restated), in the units each user needs.
+CONTROL_PERIOD_S = PhysicsConfig().control_dt
+CONTROL_PERIOD_US = round(CONTROL_PERIOD_S * 1e6)
+CONTROL_PERIOD_NS = round(CONTROL_PERIOD_S * 1e9)
+CONTROL_RATE_HZ = 1.0 / CONTROL_PERIOD_S
 DEFAULT_GAP_US = 100_000
 
 

@@ -11,13 +11,10 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
+from teleop.errors import SourceError
 from teleop.frames import HandFrame, JointFrame
 
 _REGISTRY: dict[str, type[Source]] = {}
-
-
-class SourceError(ValueError):
-    """Bad input from a source: the message says what and where, in one line."""
 
 
 class Source(ABC):
@@ -51,19 +48,6 @@ class Source(ABC):
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def read_text_file(path) -> str:
-    """A source file's text; a missing or unreadable file is a one-line SourceError naming it."""
-    from pathlib import Path
-
-    path = Path(path)
-    try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SourceError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SourceError(f"{path}: cannot read ({exc})") from None
 
 
 def register(cls: type[Source]) -> type[Source]:

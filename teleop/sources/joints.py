@@ -8,10 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from teleop import (
-    joint_stream,  # module imports: both import this package (SourceError)
-    leap,
-)
+from teleop import joint_stream, leap
 from teleop.frames import JointFrame
 from teleop.sources.base import Source, register
 

@@ -14,7 +14,8 @@ import queue
 import threading
 from pathlib import Path
 
-from teleop import leap  # a module import: teleop.leap imports this package (SourceError)
+from shadowhand_env.files import partial_path
+from teleop import leap
 from teleop.frames import HandFrame
 from teleop.sources.base import Source, SourceError, register
 from teleop.sources.hands import HandHold, check_side
@@ -90,7 +91,7 @@ class LeapLive(Source):
             self._ws.send(json.dumps(req))
         if self.save is not None:
             self.save.parent.mkdir(parents=True, exist_ok=True)
-            self._partial = self.save.with_name(self.save.name + ".partial")
+            self._partial = partial_path(self.save)
             self._file = open(self._partial, "w", encoding="utf-8")
             self._file.write(header.strip() + "\n")
         self._thread = threading.Thread(target=self._receive, name="leap-live", daemon=True)

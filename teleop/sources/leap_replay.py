@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from teleop import leap  # a module import: teleop.leap imports this package (SourceError)
+from teleop import leap
 from teleop.frames import HandFrame
 from teleop.sources.base import Source, SourceError, register
 from teleop.sources.hands import HandHold, check_side

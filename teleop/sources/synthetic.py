@@ -20,6 +20,7 @@ from shadowhand_env.joints import JOINT_HIGH, JOINT_INDEX, JOINT_LOW, N_JOINTS
 from teleop.frames import Digit, Hand, HandFrame, JointFrame
 from teleop.sources.base import Source, SourceError, register
 from teleop.sources.hands import check_side
+from teleop.timing import CONTROL_RATE_HZ
 
 # ------------------------------------------------------------------------------------- hand model
 # Knuckles (mcp; the thumb's carpometacarpal base) in the palm frame, mm, and bone lengths, mm: a
@@ -265,7 +266,7 @@ class Servo(Generator):
     name = "servo"
     produces = "joints"
     closed_loop = True
-    fps = 25.0
+    fps = CONTROL_RATE_HZ  # one frame a control tick: it answers each observation
 
     def __init__(self, rng, side="right"):
         super().__init__(rng, side)

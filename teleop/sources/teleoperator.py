@@ -30,6 +30,7 @@ from shadowhand_env.rotations import yaw
 from teleop.frames import HandFrame, JointFrame
 from teleop.sources.base import SourceError
 from teleop.sources.synthetic import Generator, pose_hand, register_generator
+from teleop.timing import CONTROL_RATE_HZ
 
 _W = J.JOINT_INDEX["WRJ1"]  # wrist joint about the palm normal: turning it carries the block round
 _WRIST_LOW, _WRIST_HIGH = J.JOINT_LIMITS["WRJ1"]
@@ -133,7 +134,7 @@ class Teleoperator(Generator):
     name = "teleoperator"
     produces = "hand"
     closed_loop = True
-    fps = 25.0
+    fps = CONTROL_RATE_HZ  # one frame a control tick: it answers each observation
 
     def __init__(self, rng, side="right", env_id: str = "ShadowHandBlockRotateZ-v0", **options):
         super().__init__(rng, side)
