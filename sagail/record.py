@@ -3,20 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import inspect
+import dataclasses
 import sys
 
 from sagail.errors import UserError
 
 DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"  # = teleop.record.DEFAULT_ENV (not imported: --help stays light)
 DEFAULT_EPISODE_STEPS = 100  # the hand tasks' episode length
-
-FLAG_KWARGS = {
-    # flag -> the constructor parameter names a source may use for it, first match wins
-    "input": ("path", "input", "file", "filename"),
-    "generator": ("generator", "name"),
-    "url": ("url",),
-}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -75,54 +68,52 @@ def parse_options(pairs: list[str]) -> dict:
     return out
 
 
-def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> dict:
-    """Map --input/--generator/--url (and --hand where the source takes it) onto the source's
-    constructor parameters, so each source names its own arguments and the CLI stays generic. A source
-    with a `duration_s` (a generator) is asked for as long as the episodes need."""
-    from teleop.record import load_sources
-    from teleop.sources.base import _REGISTRY
+FLAGS = ("input", "generator", "url")  # the source-input flags; a Config field's metadata["flag"] names one
 
-    names = load_sources()
-    cls = _REGISTRY.get(name)
-    if cls is None:
-        raise UserError(f"unknown source {name!r}; available: {', '.join(names)}")
-    params = inspect.signature(cls.__init__).parameters
+
+def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> dict:
+    """The settings of source `name` from the flags, built on its Config dataclass: --input/--generator/
+    --url set the fields whose metadata names them; --hand, the run seed, the live stream's save file,
+    --option and a generator's duration (as long as the episodes need) fill the fields the Config has."""
+    from teleop.record import load_sources
+    from teleop.sources.base import SourceError, source_class
+    from teleop.sources.synthetic import generators
+
+    load_sources()
+    try:
+        config = source_class(name).Config
+    except SourceError as exc:
+        raise UserError(str(exc)) from None
+    fields = {f.name: f for f in dataclasses.fields(config)} if config is not None else {}
+    by_flag = {f.metadata["flag"]: f for f in fields.values() if "flag" in f.metadata}
     kwargs: dict = {}
-    for flag, names in FLAG_KWARGS.items():
-        value = getattr(args, flag)
-        if value is None:
-            continue
-        key = next((n for n in names if n in params), None)
-        if key is None:
-            raise UserError(f"source {name!r} takes no --{flag}")
-        kwargs[key] = value
-    for flag, names in FLAG_KWARGS.items():
-        key = next((n for n in names if n in params), None)
-        param = params.get(key) if key else None
-        if param is not None and param.default is inspect.Parameter.empty and key not in kwargs:
+    for flag in FLAGS:
+        value, f = getattr(args, flag), by_flag.get(flag)
+        if value is not None:
+            if f is None:
+                raise UserError(f"source {name!r} takes no --{flag}")
+            kwargs[f.name] = value
+        elif f is not None and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise UserError(f"source {name!r} needs --{flag}")
-    for key, value in (("hand", args.hand), ("side", args.hand)):
-        if key in params:
-            kwargs[key] = value
-    if "seed" in params:
+    if "hand" in fields:
+        kwargs["hand"] = args.hand
+    if "seed" in fields:
         kwargs["seed"] = args.seed  # the run seed also seeds a generator
-    if "save" in params:  # a live source keeps the raw stream it received, to record the session again
+    if "save" in fields:  # a live source keeps the raw stream it received, to record the session again
         from pathlib import Path
 
         out = Path(args.out)
         k = 1 + sum(1 for _ in out.glob("leap-stream*.jsonl")) if out.is_dir() else 1
         kwargs["save"] = str(out / ("leap-stream.jsonl" if k == 1 else f"leap-stream-{k}.jsonl"))
     options = parse_options(getattr(args, "option", []) or [])
-    if "options" in params:
-        from teleop.sources.synthetic import _GENERATORS
-
-        gen = _GENERATORS.get(kwargs.get("generator", ""))
-        if gen is not None and "env_id" in inspect.signature(gen.__init__).parameters:
+    if "options" in fields:
+        gen = generators().get(kwargs.get("generator", ""))
+        if gen is not None and gen.plans_on_env:
             options.setdefault("env_id", args.env)  # a planning generator rehearses on the same task
         kwargs["options"] = options
     elif options:
         raise UserError(f"source {name!r} takes no --option")
-    if "duration_s" in params and episodes is not None:
+    if "duration_s" in fields and episodes is not None:
         from teleop.timing import CONTROL_PERIOD_S
 
         kwargs["duration_s"] = episodes * (args.episode_length or DEFAULT_EPISODE_STEPS) * CONTROL_PERIOD_S

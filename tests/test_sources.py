@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 import time
@@ -15,7 +16,7 @@ from shadowhand_env.joints import ACTUATOR_NAMES, JOINT_HIGH, JOINT_INDEX, JOINT
 from teleop.frames import HandFrame, JointFrame
 from teleop.joint_stream import read_joint_stream, write_joint_stream
 from teleop.leap import frame_to_dict, load_recording, pack_hands, write_stream
-from teleop.sources import SourceError, available, make_source
+from teleop.sources import SourceError, available, make_source, sources
 from teleop.sources.synthetic import available_generators
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "leap"
@@ -87,6 +88,15 @@ class Ctx:
 
 def test_every_registered_source_has_a_contract_entry():
     assert set(available()) == set(FACTORIES)
+
+
+@pytest.mark.parametrize("name", sorted(FACTORIES))
+def test_source_settings_are_a_frozen_dataclass(name):
+    """What the command line builds a source from: a frozen Config whose flag metadata names a record flag."""
+    config = sources()[name].Config
+    assert dataclasses.is_dataclass(config) and config.__dataclass_params__.frozen
+    flags = [f.metadata["flag"] for f in dataclasses.fields(config) if "flag" in f.metadata]
+    assert set(flags) <= {"input", "generator", "url"} and len(flags) == len(set(flags))
 
 
 @pytest.mark.parametrize("name", sorted(FACTORIES))

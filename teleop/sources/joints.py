@@ -6,6 +6,7 @@ boundaries and goals (seed, initial_quat, goal_quat as w,x,y,z) so the recorder 
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from teleop import joint_stream, leap
@@ -13,16 +14,22 @@ from teleop.frames import JointFrame
 from teleop.sources.base import Source, register
 
 
+@dataclass(frozen=True)
+class JointsConfig:
+    path: str = field(metadata={"flag": "input"})  # the joint-stream file (.csv or .jsonl)
+
+
 @register
 class JointsFile(Source):
-    """kwargs: path. stats: frames, episodes, joints_in_file (24, or 20 actuators expanded), fps."""
+    """Settings: `JointsConfig`. stats: frames, episodes, joints_in_file (24, or 20 actuators expanded), fps."""
 
     name = "joints"
     produces = "joints"
+    Config = JointsConfig
 
-    def __init__(self, path):
+    def __init__(self, config: JointsConfig):
         super().__init__()
-        self.path = Path(path)
+        self.path = Path(config.path)
         self.stream: joint_stream.JointStream | None = None
         self._i = 0
 

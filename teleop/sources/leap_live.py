@@ -12,6 +12,7 @@ import json
 import os
 import queue
 import threading
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from shadowhand_env.files import partial_path
@@ -24,11 +25,20 @@ DEFAULT_URL = "ws://127.0.0.1:6437/v6.json"
 _END = object()
 
 
+@dataclass(frozen=True)
+class LeapLiveConfig:
+    url: str = field(default=DEFAULT_URL, metadata={"flag": "url"})
+    hand: str = "right"  # "right" | "left"
+    save: str | None = None  # path of the raw stream file
+    connect_timeout_s: float = 5.0
+    frame_timeout_s: float = 2.0  # the stream ends when the service is silent that long
+    max_frames: int | None = None  # end after that many frames ...
+    duration_s: float | None = None  # ... or that much device time
+
+
 @register
 class LeapLive(Source):
-    """kwargs: url (default ws://127.0.0.1:6437/v6.json), hand ("right" | "left"), save (path of the raw
-    stream file, or None), connect_timeout_s, frame_timeout_s (the stream ends when the service is silent
-    that long), max_frames / duration_s (end after that many frames / that much device time).
+    """Settings: `LeapLiveConfig`.
 
     stats: frames, missing_hand, nan_frames, fps (device timestamps), messages, bad_messages, saved,
     end_reason ("closed", "timeout", "max_frames", "duration").
@@ -36,24 +46,16 @@ class LeapLive(Source):
 
     name = "leap-live"
     realtime = True
+    Config = LeapLiveConfig
 
-    def __init__(
-        self,
-        url: str = DEFAULT_URL,
-        hand: str = "right",
-        save=None,
-        connect_timeout_s: float = 5.0,
-        frame_timeout_s: float = 2.0,
-        max_frames: int | None = None,
-        duration_s: float | None = None,
-    ):
+    def __init__(self, config: LeapLiveConfig):
         super().__init__()
-        self.url = url
-        self.hand = check_side(hand)
-        self.save = Path(save) if save is not None else None
-        self.connect_timeout_s, self.frame_timeout_s = connect_timeout_s, frame_timeout_s
-        self.max_frames, self.duration_s = max_frames, duration_s
-        self._hold = HandHold(hand)
+        self.url = config.url
+        self.hand = check_side(config.hand)
+        self.save = Path(config.save) if config.save is not None else None
+        self.connect_timeout_s, self.frame_timeout_s = config.connect_timeout_s, config.frame_timeout_s
+        self.max_frames, self.duration_s = config.max_frames, config.duration_s
+        self._hold = HandHold(config.hand)
         self._queue: queue.Queue = queue.Queue()
         self._ws = None
         self._thread: threading.Thread | None = None

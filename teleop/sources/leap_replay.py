@@ -6,6 +6,7 @@ resampler (teleop.timing) puts them on control ticks.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from teleop import leap
@@ -14,23 +15,30 @@ from teleop.sources.base import Source, SourceError, register
 from teleop.sources.hands import HandHold, check_side
 
 
+@dataclass(frozen=True)
+class LeapReplayConfig:
+    path: str = field(metadata={"flag": "input"})  # the recording
+    hand: str = "right"  # "right" | "left": the side that drives the Shadow hand
+
+
 @register
 class LeapReplay(Source):
-    """kwargs: path (the recording), hand ("right" | "left": the side that drives the Shadow hand).
+    """Settings: `LeapReplayConfig`.
 
     stats: frames, missing_hand (frames without that hand: its last pose held), nan_frames (frames where a
     hand had NaN positions and was dropped), fps (from the frames' timestamps), format, duration_s.
     """
 
     name = "leap-replay"
+    Config = LeapReplayConfig
 
-    def __init__(self, path, hand: str = "right"):
+    def __init__(self, config: LeapReplayConfig):
         super().__init__()
-        self.path = Path(path)
-        self.hand = check_side(hand)
+        self.path = Path(config.path)
+        self.hand = check_side(config.hand)
         self.recording: leap.LeapRecording | None = None
         self._i = 0
-        self._hold = HandHold(hand)
+        self._hold = HandHold(config.hand)
 
     def open(self) -> None:
         if self.recording is None:

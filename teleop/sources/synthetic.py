@@ -12,6 +12,9 @@ own joint chain from human joint angles, so retargeting it gives the angles back
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import ClassVar
 
 import numpy as np
@@ -132,11 +135,17 @@ def available_generators() -> list[str]:
     return sorted(_GENERATORS)
 
 
+def generators() -> Mapping[str, type[Generator]]:
+    """The generator registry, read-only: name -> generator class."""
+    return MappingProxyType(_GENERATORS)
+
+
 class Generator:
     name: ClassVar[str] = ""
     produces: ClassVar[str] = "hand"  # "hand" or "joints"
     closed_loop: ClassVar[bool] = False
     fps: ClassVar[float] = 100.0
+    plans_on_env: ClassVar[bool] = False  # takes an `env_id` option: it rehearses on a copy of the task
 
     def __init__(self, rng: np.random.Generator, side: str = "right"):
         self.rng, self.side = rng, side
@@ -292,46 +301,48 @@ class Servo(Generator):
 
 
 # ---------------------------------------------------------------------------------------- source
+@dataclass(frozen=True)
+class SyntheticConfig:
+    generator: str = field(default="grasp", metadata={"flag": "generator"})
+    seed: int = 0
+    duration_s: float | None = None  # or `frames`; default 4 s
+    frames: int | None = None
+    fps: float | None = None  # default: the generator's
+    hand: str = "right"  # "right" | "left", for hand generators
+    options: dict | None = None  # to the generator (e.g. the teleoperator's `TeleopProfile` fields)
+
+
 @register
 class Synthetic(Source):
-    """kwargs: generator (name, default "grasp"), seed, duration_s or frames (default 4 s), fps (default:
-    the generator's), hand ("right" | "left", for hand generators).
-
-    `options` go to the generator (e.g. the teleoperator's `TeleopProfile` fields).
-    `produces` and `closed_loop` follow the generator. stats: frames, generator, seed, fps.
+    """Settings: `SyntheticConfig`. `produces` and `closed_loop` follow the generator. stats: frames,
+    generator, seed, fps.
     """
 
     name = "synthetic"
+    Config = SyntheticConfig
 
-    def __init__(
-        self,
-        generator: str = "grasp",
-        seed: int = 0,
-        duration_s: float | None = None,
-        frames: int | None = None,
-        fps: float | None = None,
-        hand: str = "right",
-        options: dict | None = None,
-    ):
+    def __init__(self, config: SyntheticConfig):
         super().__init__()
+        generator = config.generator
         if generator not in _GENERATORS:
             raise SourceError(f"unknown generator {generator!r}; available: {', '.join(available_generators())}")
         cls = _GENERATORS[generator]
-        self.fps = float(fps or cls.fps)
+        self.fps = float(config.fps or cls.fps)
         if self.fps <= 0:
-            raise SourceError(f"fps must be positive, not {fps}")
+            raise SourceError(f"fps must be positive, not {config.fps}")
+        frames = config.frames
         if frames is None:
-            frames = int(round((4.0 if duration_s is None else float(duration_s)) * self.fps))
+            frames = int(round((4.0 if config.duration_s is None else float(config.duration_s)) * self.fps))
         self.n_frames = int(frames)
-        self.seed = seed
+        self.seed = config.seed
         try:
-            self.generator = cls(np.random.default_rng(seed), check_side(hand), **(options or {}))
+            self.generator = cls(np.random.default_rng(config.seed), check_side(config.hand), **(config.options or {}))
         except TypeError as exc:
-            raise SourceError(f"generator {generator!r}: bad options {options}: {exc}") from None
+            raise SourceError(f"generator {generator!r}: bad options {config.options}: {exc}") from None
         self.produces = self.generator.produces  # a generator may choose per instance (a mode option)
         self.closed_loop = cls.closed_loop
         self._k = 0
-        self.stats.update(generator=generator, seed=seed, fps=self.fps)
+        self.stats.update(generator=generator, seed=config.seed, fps=self.fps)
 
     def read(self, observation=None):
         self.stats.update(getattr(self.generator, "stats", {}))  # a generator's own counters, if it keeps any

@@ -135,6 +135,7 @@ class Teleoperator(Generator):
     produces = "hand"
     closed_loop = True
     fps = CONTROL_RATE_HZ  # one frame a control tick: it answers each observation
+    plans_on_env = True
 
     def __init__(self, rng, side="right", env_id: str = "ShadowHandBlockRotateZ-v0", **options):
         super().__init__(rng, side)
