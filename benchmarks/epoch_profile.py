@@ -78,7 +78,7 @@ class _Timers:
 
 
 def profile_algo(algo: str, args, timers: _Timers) -> dict:
-    from learner.config import make_config
+    from learner.config import Algo, make_config
     from learner.runs import PHASE_COLUMNS
     from learner.trainer import Trainer
 
@@ -86,7 +86,7 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
         overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,
                          n_cycles=args.cycles, torch_threads=args.threads, precision=args.precision,
                          env_workers=args.env_workers, progress=False)  # fmt: skip
-        if algo != "ddpg-her":
+        if Algo(algo).imitation:
             overrides["demos"] = args.demos
         cfg = make_config(args.preset, **overrides)
         full_cycles = make_config(args.preset).n_cycles

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from learner.config import Algo
 from learner.ddpg import q_filter_mask
 from learner.her import sample_her
 from learner.networks import run_in
@@ -48,7 +49,7 @@ def main() -> None:
     args = ap.parse_args()
     try:
         cfg = read_config(args.run_dir)
-        if cfg.algo != "ddpgfd-her":
+        if cfg.algorithm is not Algo.DDPGFD_HER:
             raise ValueError(f"{args.run_dir}: a {cfg.algo} run; the Q-filter is DDPGfD+HER's")
         cfg.torch_threads = args.threads  # the Trainer sets torch's threads from its config
         trainer = Trainer(cfg, resume=True)

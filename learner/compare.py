@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.config import IMITATION_ALGOS
 from learner.plots import save_figure, steps_axis
 from learner.runs import read_config, read_metrics
 from shadowhand_env.files import atomic_write
@@ -42,7 +41,7 @@ def variant_settings(configs: list) -> list[str]:
     out = []
     for c, d in zip(configs, dicts, strict=True):
         same = [e for e, o in zip(dicts, configs, strict=True) if (o.env_id, o.algo) == (c.env_id, c.algo)]
-        ignore = RUN_ONLY | (frozenset() if c.algo in IMITATION_ALGOS else SCHEDULE_ONLY | DEMO_ONLY)
+        ignore = RUN_ONLY | (frozenset() if c.algorithm.imitation else SCHEDULE_ONLY | DEMO_ONLY)
         differ = sorted(k for k in d if k not in ignore and any(e[k] != d[k] for e in same))
         out.append(f"({', '.join(f'{k}={d[k]}' for k in differ)})" if differ else "")
     return out

@@ -28,10 +28,41 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from enum import Enum
 
-ALGOS = ("ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail")
-IMITATION_ALGOS = ("ddpgfd-her", "goal-gail", "goal-sagail")
-GAIL_ALGOS = ("goal-gail", "goal-sagail")
+
+class Algo(str, Enum):
+    """The four methods. Code asks a member what it turns on instead of comparing names:
+
+    | algo        | imitation (demos in R_E or R_B) | gail (discriminator, GAIL reward) | self_adaptive (R_E grows) |
+    |-------------|---------------------------------|-----------------------------------|---------------------------|
+    | ddpg-her    | no                              | no                                | no                        |
+    | ddpgfd-her  | yes (BC loss, or preloaded)     | no                                | no                        |
+    | goal-gail   | yes                             | yes                               | no                        |
+    | goal-sagail | yes                             | yes                               | yes                       |
+
+    `TrainConfig.algo` stays the plain name (config.json, checkpoints and recorded sources store it).
+    """
+
+    DDPG_HER = "ddpg-her"
+    DDPGFD_HER = "ddpgfd-her"
+    GOAL_GAIL = "goal-gail"
+    GOAL_SAGAIL = "goal-sagail"
+
+    @property
+    def imitation(self) -> bool:
+        return self is not Algo.DDPG_HER
+
+    @property
+    def gail(self) -> bool:
+        return self in (Algo.GOAL_GAIL, Algo.GOAL_SAGAIL)
+
+    @property
+    def self_adaptive(self) -> bool:
+        return self is Algo.GOAL_SAGAIL
+
+
+ALGOS = tuple(a.value for a in Algo)
 PRECISIONS = ("fp32", "bf16")  # of the networks' hidden layers (learner.networks.MLP)
 
 
@@ -104,6 +135,10 @@ class TrainConfig:
     env_workers: int = 0  # collect in this many worker processes (0: in this one); same episodes either way
     progress: bool = True
     extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count)
+
+    @property
+    def algorithm(self) -> Algo:
+        return Algo(self.algo)
 
     def validate(self) -> TrainConfig:
         choices = {

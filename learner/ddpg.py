@@ -14,35 +14,45 @@ Target nets are Polyak averaged, theta' <- polyak theta' + (1 - polyak) theta.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 
+from learner.config import TrainConfig
 from learner.her import Transitions
 from learner.networks import Actor, QNetwork, run_in
 from learner.normalizer import Normalizer
 
+_RUN = TrainConfig()  # the settings DDPG shares with a run take the run's defaults, stated once there
+
 
 @dataclass
 class DDPGParams:
-    gamma: float = 0.98
-    polyak: float = 0.95
-    lr_actor: float = 1e-3
-    lr_critic: float = 1e-3
-    action_l2: float = 1.0
-    hidden: int = 256
-    layers: int = 4
-    precision: str = "fp32"  # "bf16": hidden layers under bf16 autocast (networks.MLP)
-    q_lo: float = -1.0 / (1.0 - 0.98)
+    gamma: float = _RUN.gamma
+    polyak: float = _RUN.polyak
+    lr_actor: float = _RUN.lr_actor
+    lr_critic: float = _RUN.lr_critic
+    action_l2: float = _RUN.action_l2
+    hidden: int = _RUN.hidden
+    layers: int = _RUN.layers
+    precision: str = _RUN.precision  # "bf16": hidden layers under bf16 autocast (networks.MLP)
+    q_lo: float = -1.0 / (1.0 - _RUN.gamma)
     q_hi: float = 0.0
     bc_loss: bool = False
-    prm_loss_weight: float = 1e-3
-    aux_loss_weight: float = 1.0 / 128
-    q_filter_precision: str | None = None  # None: as the nets; "fp32": the filter's two Q values in fp32
-    clip_obs: float = 200.0
-    norm_clip: float = 5.0
+    prm_loss_weight: float = _RUN.prm_loss_weight
+    aux_loss_weight: float = _RUN.aux_loss_weight
+    q_filter_precision: str | None = _RUN.q_filter_precision  # None: as the nets; "fp32": the filter's Q in fp32
+    clip_obs: float = _RUN.clip_obs
+    norm_clip: float = _RUN.norm_clip
     norm_eps: float = 1e-2
+
+    @classmethod
+    def from_config(cls, cfg: TrainConfig, q_hi: float = 0.0, bc_loss: bool = False) -> DDPGParams:
+        """A run's DDPG settings: every field the config has, by name; the critic's lower clip from its
+        gamma (the sparse -1/0 reward's lowest return); `q_hi` and `bc_loss` depend on the algorithm."""
+        shared = {f.name: getattr(cfg, f.name) for f in fields(cls) if hasattr(cfg, f.name)}
+        return cls(**shared, q_lo=-1.0 / (1.0 - cfg.gamma), q_hi=q_hi, bc_loss=bc_loss)
 
 
 def td_target(r: torch.Tensor, q_next: torch.Tensor, gamma: float, lo: float, hi: float) -> torch.Tensor:

@@ -126,9 +126,7 @@ def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -
         have, want = _sizes(info), _sizes(trained)
         if have != want:
             raise ValueError(f"{run_dir}: its policy was trained on {cfg.env_id} ({want}); {env_id} has {have}")
-    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision, clip_obs=cfg.clip_obs,
-                        norm_clip=cfg.norm_clip)  # fmt: skip
-    agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
+    agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, DDPGParams.from_config(cfg))
     if epoch is None:
         agent.load_state_dict(state["agent"])
     else:

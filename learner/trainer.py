@@ -21,6 +21,7 @@ only in where demos go and which terms are on, so they share this one loop:
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ import numpy as np
 import torch
 
 from learner.buffer import EpisodeBuffer
-from learner.config import GAIL_ALGOS, IMITATION_ALGOS, TrainConfig
+from learner.config import Algo, TrainConfig
 from learner.ddpg import DDPG, DDPGParams
 from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
@@ -127,41 +128,40 @@ class Trainer:
         self.family = info.family
         self.c_comb = cfg.c_comb if cfg.c_comb is not None else C_COMB_DEFAULT[self.family.kind]
         self.p_future = future_p(cfg.replay_k)
-        imitation = cfg.algo in IMITATION_ALGOS
-        self.gail = cfg.algo in GAIL_ALGOS
-        self.preload = cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "preload"
+        algo = cfg.algorithm
+        self.gail = algo.gail
+        self.preload = algo is Algo.DDPGFD_HER and cfg.ddpgfd_mode == "preload"
 
+        # the run's resolved settings (what config.json and the checkpoint store) go into a copy: the
+        # caller's config is never changed, and nothing below changes this one
+        resolved: dict = {}
         if self.state is None:
-            demo_eps = self._demos(demos) if imitation else []
+            demo_eps, resolved["demos"] = self._demos(demos) if algo.imitation else ([], cfg.demos)
             n_demos = len(demo_eps)
-            cfg.extra = {**cfg.extra, "n_demos": n_demos}
+            resolved["extra"] = {**cfg.extra, "n_demos": n_demos}
             if cfg.anneal_epochs is None:
-                cfg.anneal_epochs = cfg.epochs
+                resolved["anneal_epochs"] = cfg.epochs
         else:
             demo_eps, n_demos = [], int(cfg.extra.get("n_demos", 0))
         demo_len = max([len(e) for e in demo_eps], default=0)
         expert_horizon = int(cfg.extra.get("expert_horizon", max(info.horizon, demo_len)))
-        cfg.extra["expert_horizon"] = expert_horizon
+        resolved["extra"] = {**resolved.get("extra", cfg.extra), "expert_horizon": expert_horizon}
+        cfg = self.cfg = dataclasses.replace(cfg, **resolved)
 
         dims = (info.obs_dim, info.goal_dim, info.act_dim)
         rb_horizon = expert_horizon if self.preload else info.horizon
         self.R_B = EpisodeBuffer(max(1, cfg.buffer_size // info.horizon), rb_horizon, *dims)
         self.R_E = None
-        if imitation and not self.preload:
+        if algo.imitation and not self.preload:
             cap = n_demos
-            if cfg.algo == "goal-sagail":
+            if algo.self_adaptive:
                 cap = cfg.expert_cap or cfg.expert_cap_factor * n_demos
             self.R_E = EpisodeBuffer(max(1, cap), expert_horizon, *dims)
 
         delta_max = max(cfg.delta_start, cfg.delta_end) if self.gail else 0.0
         q_hi = delta_max / (1.0 - cfg.gamma) if cfg.q_clip == "auto" else 0.0
-        params = DDPGParams(
-            gamma=cfg.gamma, polyak=cfg.polyak, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
-            action_l2=cfg.action_l2, hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision,
-            q_lo=-1.0 / (1.0 - cfg.gamma), q_hi=q_hi, bc_loss=cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "bc",
-            prm_loss_weight=cfg.prm_loss_weight, aux_loss_weight=cfg.aux_loss_weight, clip_obs=cfg.clip_obs,
-            norm_clip=cfg.norm_clip, q_filter_precision=cfg.q_filter_precision,
-        )  # fmt: skip
+        bc = algo is Algo.DDPGFD_HER and cfg.ddpgfd_mode == "bc"
+        params = DDPGParams.from_config(cfg, q_hi=q_hi, bc_loss=bc)
         self.agent = DDPG(*dims, info.max_u, params, device)
         self.disc = (
             Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device, cfg.precision)
@@ -189,13 +189,14 @@ class Trainer:
                     f"cannot resume {self.run_dir}: it was trained with {name}={getattr(cfg, name)!r}, "
                     f"not {getattr(given, name)!r} (a resumed run keeps its settings; start a new --out)"
                 )
-        cfg.epochs = max(given.epochs, 1)
-        cfg.progress, cfg.torch_threads = given.progress, given.torch_threads or cfg.torch_threads
-        cfg.env_workers = given.env_workers or cfg.env_workers
-        return cfg
+        return dataclasses.replace(
+            cfg, epochs=max(given.epochs, 1), progress=given.progress,
+            torch_threads=given.torch_threads or cfg.torch_threads, env_workers=given.env_workers or cfg.env_workers,
+        )  # fmt: skip
 
-    def _demos(self, demos) -> list:
-        cfg, info = self.cfg, None
+    def _demos(self, demos) -> tuple[list, str | None]:
+        """The validated demos, and the run's `demos` setting (a note when they were passed in memory)."""
+        cfg, setting = self.cfg, self.cfg.demos
         if demos is None:
             if not cfg.demos:
                 raise ValueError(f"{cfg.algo} learns from demonstrations: pass --demos DIR")
@@ -205,12 +206,12 @@ class Trainer:
             demos = list(demos)
             where = "the given demo list"
             if not cfg.demos:
-                cfg.demos = f"<{len(demos)} episodes passed in memory>"
+                setting = f"<{len(demos)} episodes passed in memory>"
         if not demos:
             raise ValueError(f"{cfg.algo} learns from demonstrations, but {where} holds no episodes")
         info = env_info(self.envs.first, cfg.env_id)
         validate_demos(demos, cfg.env_id, info.obs_dim, info.goal_dim, info.act_dim)
-        return demos
+        return demos, setting
 
     def _add_demos(self, demo_eps) -> None:
         if not demo_eps:
@@ -317,7 +318,7 @@ class Trainer:
 
     def _route(self, batch: EpisodeBatch, routes: np.ndarray) -> np.ndarray:
         """Goal-SAGAIL's self-adaptive expert buffer: which new episodes join R_E (others: R_B)."""
-        if self.cfg.algo != "goal-sagail":
+        if not self.cfg.algorithm.self_adaptive:
             return np.zeros(batch.n, bool)
         n = len(self.R_E)
         gp = np.stack([batch.ag[:, 0], batch.g[:, 0]], axis=1)

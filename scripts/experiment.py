@@ -20,10 +20,12 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from learner.config import IMITATION_ALGOS
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the checkout's own learner, as the `sagail train` runs it starts (cwd=ROOT) use
+
+from learner.config import Algo  # noqa: E402
 
 ALGOS = ("goal-sagail", "goal-gail", "ddpgfd-her", "ddpg-her")
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_one(algo: str, seed: int, args) -> tuple[str, int, float, str]:
@@ -34,7 +36,7 @@ def run_one(algo: str, seed: int, args) -> tuple[str, int, float, str]:
            "--quiet"]  # fmt: skip
     for override in args.set:
         cmd += ["--set", override]
-    if algo in IMITATION_ALGOS:
+    if Algo(algo).imitation:
         cmd += ["--demos", args.demos]
     if (run_dir / "checkpoint.pt").exists():
         cmd.append("--resume")
