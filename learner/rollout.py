@@ -9,14 +9,13 @@ having to save simulator state. The instances live in this process or in worker 
 
 from __future__ import annotations
 
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from learner.envpool import LocalEnvs
-from teleop.episodes import Episode
+from teleop.episodes import Episode, utc_now
 
 
 @contextmanager
@@ -53,12 +52,12 @@ class EpisodeBatch:
     def to_episode(self, i: int, env_id: str, seed: int | None = None, source: str = "policy",
                    episode_id: str = "", created: str | None = None) -> Episode:  # fmt: skip
         """Episode i with the metadata the demo-file contract asks for (quaternions for 7-dim goals).
-        `created` stamps the file (default now); fix it for byte-equal files from equal runs."""
+        `created` stamps the file (default now, UTC); fix it for byte-equal files from equal runs."""
         meta = {
             "episode_id": episode_id, "env_id": env_id, "seed": seed, "length": int(self.u.shape[1]),
             "return": float(self.returns[i]), "success_steps": int(self.successes[i].sum()),
             "max_hold_steps": longest_run(self.successes[i]), "source": source, "source_file": "",
-            "created": created or time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "created": created or utc_now(),
         }  # fmt: skip
         if self.ag.shape[-1] == 7:
             meta["initial_quat"] = self.ag[i, 0, 3:7].tolist()

@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 
 import numpy as np
+
+
+def utc_now() -> str:
+    """The `created` stamp of episodes and session runs: UTC, to the second, `Z`-suffixed (one home, so no
+    writer stamps local time)."""
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 @dataclass(frozen=True)

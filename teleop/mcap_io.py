@@ -25,7 +25,6 @@ import struct
 import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from io import BytesIO
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,7 @@ from mcap.writer import CompressionType, Writer
 
 from shadowhand_env.files import PARTIAL_SUFFIX, partial_path
 from shadowhand_env.joints import JOINT_NAMES
-from teleop.episodes import Episode
+from teleop.episodes import Episode, utc_now
 from teleop.hold import hold_stats
 from teleop.timing import CONTROL_PERIOD_NS
 
@@ -203,10 +202,6 @@ def project_version() -> str:
         return version("goal-sagail")
     except Exception:  # not installed (a source checkout on sys.path)
         return "0+unknown"
-
-
-def utc_now() -> str:
-    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 # ---------------------------------------------------------------------------------------------- writer
@@ -407,9 +402,12 @@ def write_episode(
     metadata: Mapping[str, Any] | None = None,
     *,
     period_ns: int = CONTROL_PERIOD_NS,
-    source_frames: list[dict] | None = None,
+    source_frames: list[dict | None] | None = None,
+    final_desired_goal=None,
 ) -> Path:
-    """Write a whole Episode (the learner's `evaluate --record`, the recorder's kept episodes)."""
+    """Write a whole Episode (the learner's `evaluate --record`, the recorder's kept episodes): the one
+    step writer of the format. `source_frames[t]` ({"frame", "timestamp_us"}, or None) is the raw frame
+    that drove step t; `final_desired_goal` goes with s_T (default the last step's desired goal)."""
     T = len(episode)
     obs = np.asarray(episode.observations, dtype=np.float64)
     ag = np.asarray(episode.achieved_goals, dtype=np.float64)
@@ -442,7 +440,9 @@ def write_episode(
                 source_frame=None if frame is None else frame.get("frame"),
                 source_timestamp_us=0 if frame is None else int(frame.get("timestamp_us", 0)),
             )
-        w.add_final(obs[T], ag[T], dg[T - 1] if T else dg.reshape(-1, ag.shape[1])[0])
+        if final_desired_goal is None:
+            final_desired_goal = dg[T - 1] if T else dg.reshape(-1, ag.shape[1])[0]
+        w.add_final(obs[T], ag[T], final_desired_goal)
     return Path(path)
 
 

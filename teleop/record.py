@@ -31,19 +31,18 @@ import numpy as np
 
 from shadowhand_env.files import PARTIAL_SUFFIX, atomic_write, partial_path
 from shadowhand_env.joints import JOINT_NAMES, N_JOINTS, joints_to_action
+from teleop.episodes import Episode, utc_now
 from teleop.export import export_joint_stream
 from teleop.frames import HandFrame, JointFrame
 from teleop.hold import DEFAULT_HOLD_STEPS, hold_stats
-from teleop.mcap_io import DemoWriter, load_episodes, project_version, utc_now
-from teleop.sources.base import Source, SourceError, make_source
+from teleop.mcap_io import load_episodes, project_version, write_episode
+from teleop.sources.base import Source, SourceError, available, flag_field, make_source
 from teleop.timing import CONTROL_PERIOD_S, CONTROL_RATE_HZ
 
 SESSION_FILE = "session.json"
 SESSION_FORMAT = "goal-sagail-session/1"
 EPISODE_GLOB = "episode_*.mcap"
 DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"
-# Source kwargs that name the input file, in the order they are looked for (for `source_file`).
-FILE_KWARGS = ("path", "input", "file", "filename")
 # Source kwargs that only set how long a generated stream runs (the CLI sizes them to --episodes): they
 # change no frame of it, so they are not recording settings and a resume may extend them.
 STREAM_LENGTH = ("duration_s", "frames")
@@ -364,11 +363,16 @@ def _episode_quats(env, obs) -> tuple[list[float], list[float]]:
 # --------------------------------------------------------------------------------------------- session
 
 
+def _input_file(cfg: RecordConfig):
+    """The source's input file, as given (None for a generated or live stream): the setting its Config
+    marks as `--input`'s; a source without a Config (a test's) calls it `path`."""
+    key = flag_field(cfg.source, "input") if cfg.source in available() else None
+    return cfg.source_kwargs.get(key or "path")
+
+
 def _source_file(cfg: RecordConfig) -> str:
-    for key in FILE_KWARGS:
-        if cfg.source_kwargs.get(key):
-            return os.fspath(cfg.source_kwargs[key])
-    return ""
+    path = _input_file(cfg)
+    return os.fspath(path) if path else ""
 
 
 def _new_session(cfg: RecordConfig) -> dict[str, Any]:
@@ -510,17 +514,17 @@ def record(config: RecordConfig) -> RecordResult:
             if not feed.begin_episode(obs, stream_episode):
                 session["stream_ended"] = True
                 break
-            rows = _run_episode(env, feed, obs, length)
-            if isinstance(rows, int):  # the stream ended inside the episode: incomplete, not attempted
+            run = _run_episode(env, feed, obs, length)
+            if isinstance(run, StreamEnded):  # incomplete, not attempted
                 session["stream_ended"] = True
-                session["incomplete_steps_at_end"] = rows
+                session["incomplete_steps_at_end"] = run.steps
                 break
-            steps_done += len(rows["actions"])
-            outcome = _judge(rows, attempt, seed, stream_episode, cfg.hold_steps, env)
+            steps_done += len(run.episode)
+            outcome = _judge(run.episode, attempt, seed, stream_episode, cfg.hold_steps, env)
             if outcome.kept:
                 name = episode_filename(number)
                 metadata = _metadata(cfg, outcome, Path(name).stem, initial_quat, goal_quat)
-                _write(out / name, metadata, rows, period_ns)
+                _write(out / name, metadata, run, period_ns)
                 outcome.file = name
                 kept_paths.append(out / name)
                 number += 1
@@ -565,10 +569,9 @@ def _check_config(cfg: RecordConfig) -> Path:
         raise RecordError(f"--hand must be right or left, got {cfg.hand!r}")
     if cfg.episode_length is not None and cfg.episode_length < 1:
         raise RecordError(f"episode length must be >= 1, got {cfg.episode_length}")
-    for key in FILE_KWARGS:
-        p = cfg.source_kwargs.get(key)
-        if p and not Path(p).exists():
-            raise RecordError(f"input file not found: {p}")
+    p = _input_file(cfg)
+    if p and not Path(p).exists():
+        raise RecordError(f"input file not found: {p}")
     out = Path(cfg.out_dir)
     if out.exists() and not out.is_dir():
         raise RecordError(f"--out {out} exists and is not a directory")
@@ -591,27 +594,27 @@ def _open(cfg: RecordConfig):
 
 
 def _judge(
-    rows: dict, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None
+    ep: Episode, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None
 ) -> EpisodeOutcome:
     """The hold filter's verdict on a finished episode (and a guard against a blown-up simulation)."""
-    stats = hold_stats(rows["successes"])
+    stats = hold_stats(ep.successes)
     reason = stats.reason(hold_steps)
-    finite = all(np.all(np.isfinite(rows[k])) for k in ("observations", "achieved_goals"))
+    finite = np.all(np.isfinite(ep.observations)) and np.all(np.isfinite(ep.achieved_goals))
     if reason is None and not finite:
         reason = "non-finite observation (the simulation blew up)"
     return EpisodeOutcome(
         attempt=attempt,
         seed=seed,
-        length=len(rows["actions"]),
+        length=len(ep),
         kept=reason is None,
         reason=reason,
         file=None,
         success_steps=stats.success_steps,
         max_hold_steps=stats.max_hold_steps,
         first_success_step=stats.first_success_step,
-        episode_return=float(np.sum(rows["rewards"])),
+        episode_return=float(np.sum(ep.rewards)),
         source_episode=stream_episode,
-        goal_distance=_goal_distance(env, rows),
+        goal_distance=_goal_distance(env, ep),
     )
 
 
@@ -647,25 +650,42 @@ def _skip_ticks(feed: TickFeed, ticks: int) -> None:
             return
 
 
-def _goal_distance(env, rows: dict) -> float | None:
+def _goal_distance(env, ep: Episode) -> float | None:
     """d(g_init, g_d) with the env family's distance (the analysis bins kept rates by it)."""
     spec = getattr(getattr(env, "unwrapped", env), "goal_spec", None)
-    if spec is None or not len(rows["desired_goals"]):
+    if spec is None or not len(ep.desired_goals):
         return None
-    return float(spec.distance(rows["achieved_goals"][0], rows["desired_goals"][0]))
+    return float(spec.distance(ep.achieved_goals[0], ep.desired_goals[0]))
 
 
-def _run_episode(env, feed: TickFeed, obs, length: int) -> dict | int:
-    """Step the env for up to `length` ticks -> the episode's arrays; when the stream ends before the
-    episode does, the number of steps that were run (the episode is incomplete and is dropped)."""
+@dataclass(frozen=True)
+class Rollout:
+    """An episode as it ran: its arrays (with the joint targets), the raw source frame behind each step
+    ({"frame", "timestamp_us"}, or None), and the desired goal that goes with the final observation."""
+
+    episode: Episode
+    source_frames: list[dict | None]
+    final_desired_goal: np.ndarray
+
+
+@dataclass(frozen=True)
+class StreamEnded:
+    """The stream ended inside an episode after `steps` steps: the episode is incomplete and dropped."""
+
+    steps: int
+
+
+def _run_episode(env, feed: TickFeed, obs, length: int) -> Rollout | StreamEnded:
+    """Step the env for up to `length` ticks."""
     rows: dict[str, list] = {k: [] for k in ("observations", "achieved_goals", "desired_goals", "actions")}
-    rows.update({"rewards": [], "successes": [], "joint_targets": [], "frames": []})
+    rows.update({"rewards": [], "successes": [], "joint_targets": []})
+    frames: list[dict | None] = []
     rows["observations"].append(obs["observation"])
     rows["achieved_goals"].append(obs["achieved_goal"])
     for _ in range(length):
         due = feed.next(obs)
         if due is None:
-            return len(rows["actions"])
+            return StreamEnded(len(rows["actions"]))
         frame, q = due
         action = joints_to_action(q)
         rows["desired_goals"].append(obs["desired_goal"])
@@ -675,42 +695,19 @@ def _run_episode(env, feed: TickFeed, obs, length: int) -> dict | int:
         rows["rewards"].append(float(reward))
         rows["successes"].append(bool(info.get("is_success", False)))
         raw = getattr(frame, "raw", None)
-        rows["frames"].append((raw, int(frame.timestamp_us)) if raw is not None else None)
+        frames.append({"frame": raw, "timestamp_us": int(frame.timestamp_us)} if raw is not None else None)
         rows["observations"].append(obs["observation"])
         rows["achieved_goals"].append(obs["achieved_goal"])
         if terminated or truncated:
             break
-    out = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items() if k not in ("successes", "frames")}
-    out["successes"] = np.asarray(rows["successes"], dtype=bool)
-    out["frames"] = rows["frames"]
-    out["final_desired_goal"] = np.asarray(obs["desired_goal"], dtype=np.float64)
-    return out
+    arrays = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items() if k != "successes"}
+    episode = Episode(**arrays, successes=np.asarray(rows["successes"], dtype=bool))
+    return Rollout(episode, frames, np.asarray(obs["desired_goal"], dtype=np.float64))
 
 
-def _write(path: Path, metadata: dict, rows: dict, period_ns: int) -> None:
-    obs = rows["observations"]
-    with DemoWriter(
-        path,
-        metadata,
-        obs_dim=obs.shape[1],
-        goal_dim=rows["achieved_goals"].shape[1],
-        action_dim=rows["actions"].shape[1],
-        period_ns=period_ns,
-    ) as w:
-        for t in range(len(rows["actions"])):
-            frame = rows["frames"][t]
-            w.add_step(
-                obs[t],
-                rows["achieved_goals"][t],
-                rows["desired_goals"][t],
-                rows["actions"][t],
-                rows["rewards"][t],
-                rows["successes"][t],
-                joint_targets=rows["joint_targets"][t],
-                source_frame=None if frame is None else frame[0],
-                source_timestamp_us=0 if frame is None else frame[1],
-            )
-        w.add_final(obs[-1], rows["achieved_goals"][-1], rows["final_desired_goal"])
+def _write(path: Path, metadata: dict, rollout: Rollout, period_ns: int) -> None:
+    write_episode(path, rollout.episode, metadata, period_ns=period_ns, source_frames=rollout.source_frames,
+                  final_desired_goal=rollout.final_desired_goal)  # fmt: skip
 
 
 def _account(session: dict, run_info: dict, o: EpisodeOutcome, source: Source, feed: TickFeed) -> None:

@@ -84,6 +84,14 @@ def source_class(name: str) -> type[Source]:
     return _REGISTRY[name]
 
 
+def flag_field(name: str, flag: str) -> str | None:
+    """The name of the setting of source `name` that a record flag (`input`, `generator`, `url`) sets, if any
+    (the recorder asks for `input`: the file that goes into every episode's `source_file`)."""
+    config = source_class(name).Config
+    fields = dataclasses.fields(config) if config is not None else ()
+    return next((f.name for f in fields if f.metadata.get("flag") == flag), None)
+
+
 def make_source(name: str, **settings) -> Source:
     """The source `name` built from its Config(**settings), or given them as keywords where it has none."""
     cls = source_class(name)
