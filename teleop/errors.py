@@ -1,8 +1,9 @@
-"""Bad input from a hand source, and reading a source's file: one home below the parsers and the sources.
+"""The errors of the input side, one home below the parsers, the sources and the recorder.
 
-The parsers (`teleop.leap`, `teleop.joint_stream`) and the sources that wrap them raise the same error; it
-lives here, not in `teleop.sources` (whose package imports every source, and so the parsers), so that
-neither side has to import the other lazily or by module to break a circle.
+The parsers (`teleop.leap`, `teleop.joint_stream`) and the sources that wrap them raise the same
+SourceError; it lives here, not in `teleop.sources` (whose package imports every source, and so the
+parsers), so that neither side has to import the other lazily or by module to break a circle. The
+recorder's parts (settings, feed, session, loop) raise RecordError, from here for the same reason.
 """
 
 from __future__ import annotations
@@ -12,6 +13,10 @@ from pathlib import Path
 
 class SourceError(ValueError):
     """Bad input from a source: the message says what and where, in one line."""
+
+
+class RecordError(ValueError):
+    """A recording that cannot go on (bad settings, bad source data); one line, says what and where."""
 
 
 def read_text_file(path) -> str:

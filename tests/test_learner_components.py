@@ -474,7 +474,7 @@ def test_toy_envs_info_and_batched_reward():
 
 
 def test_expert_share_of_the_policy_batch():
-    from learner.trainer import expert_fraction
+    from learner.schedules import expert_fraction
 
     # blend: 0.5 at first whatever the buffers hold, uniform over R_B u R_E once annealed, linear between
     assert expert_fraction(0.5, 0.5, "blend", 200, 40) == 0.5

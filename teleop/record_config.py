@@ -1,0 +1,89 @@
+"""A recording's settings: `RecordConfig` (what determines the episodes, and the run-control options), the
+error a recording stops with, and the source registry as the recorder loads it."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from teleop.hold import DEFAULT_HOLD_STEPS
+from teleop.sources.base import available, flag_field
+
+DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"
+# Source kwargs that only set how long a generated stream runs (the CLI sizes them to --episodes): they
+# change no frame of it, so they are not recording settings and a resume may extend them.
+STREAM_LENGTH = ("duration_s", "frames")
+
+
+@dataclass
+class RecordConfig:
+    """Everything a recording needs; the CLI fills it from its flags, tests build it directly."""
+
+    source: str
+    out_dir: str | os.PathLike
+    source_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_id: str = DEFAULT_ENV
+    episodes: int | None = 10  # attempted, in total over the session; None: all the stream holds
+    seed: int = 0
+    hold_steps: int = DEFAULT_HOLD_STEPS
+    hand: str = "right"
+    resume: bool = False
+    episode_length: int | None = None  # None: the env's own limit (100 for the hand tasks)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    created: str | None = None  # the files' `created` stamp; None = now (set it for byte-equal files)
+    progress: bool = True  # a line per episode on stderr
+    keep: int | None = None  # stop once the session has kept this many (None: run all attempts)
+
+    def recording_settings(self) -> dict[str, Any]:
+        """What determines the episodes' content (stored in every file, checked on resume); the
+        run-control options (episode count, resume, output dir, progress, created) are not in it."""
+        return {
+            "source": self.source,
+            "source_kwargs": {k: _jsonable(v) for k, v in sorted(self.source_kwargs.items()) if k not in STREAM_LENGTH},
+            "env_id": self.env_id,
+            "env_kwargs": {k: _jsonable(v) for k, v in sorted(self.env_kwargs.items())},
+            "seed": int(self.seed),
+            "hold_steps": int(self.hold_steps),
+            "hand": self.hand,
+            "episode_length": self.episode_length,
+        }
+
+
+def _jsonable(v):
+    if isinstance(v, os.PathLike):
+        return os.fspath(v)
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def load_sources() -> list[str]:
+    """Import every module of `teleop.sources` so each registers its sources; returns the names.
+    A module whose optional dependency is missing is skipped (its source is then not offered)."""
+    import importlib
+    import pkgutil
+
+    import teleop.sources as pkg
+    from teleop.sources.base import available
+
+    for mod in pkgutil.iter_modules(pkg.__path__):
+        try:
+            importlib.import_module(f"{pkg.__name__}.{mod.name}")
+        except ImportError:
+            continue
+    return available()
+
+
+def input_file(cfg: RecordConfig):
+    """The source's input file, as given (None for a generated or live stream): the setting its Config
+    marks as `--input`'s; a source without a Config (a test's) calls it `path`."""
+    key = flag_field(cfg.source, "input") if cfg.source in available() else None
+    return cfg.source_kwargs.get(key or "path")
+
+
+def source_file(cfg: RecordConfig) -> str:
+    path = input_file(cfg)
+    return os.fspath(path) if path else ""
