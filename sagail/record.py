@@ -77,7 +77,7 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
     --option and a generator's duration (as long as the episodes need) fill the fields the Config has."""
     from teleop.record import load_sources
     from teleop.sources.base import SourceError, source_class
-    from teleop.sources.synthetic import generators
+    from teleop.sources.synthetic import SyntheticConfig, generator_class
 
     load_sources()
     try:
@@ -107,8 +107,7 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
         kwargs["save"] = str(out / ("leap-stream.jsonl" if k == 1 else f"leap-stream-{k}.jsonl"))
     options = parse_options(getattr(args, "option", []) or [])
     if "options" in fields:
-        gen = generators().get(kwargs.get("generator", ""))
-        if gen is not None and gen.plans_on_env:
+        if generator_class(kwargs.get("generator", SyntheticConfig.generator)).plans_on_env:
             options.setdefault("env_id", args.env)  # a planning generator rehearses on the same task
         kwargs["options"] = options
     elif options:

@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from shadowhand_env.files import PARTIAL_SUFFIX, partial_path
 from shadowhand_env.joints import joints_to_action
 from teleop.episodes import Episode, utc_now
 from teleop.errors import RecordError
@@ -44,10 +43,12 @@ from teleop.session import (
     SESSION_FILE,
     EpisodeOutcome,
     account,
+    clear_unfinished,
+    end_run,
     episode_filename,
-    jsonable_stats,
     load_session,
     next_number,
+    start_run,
     write_json_atomic,
 )
 from teleop.sources.base import SourceError, make_source
@@ -131,14 +132,8 @@ def record(config: RecordConfig) -> RecordResult:
         source.close()
         env.close()
         raise
-    # writes a killed run never finished: episode files and session.json's temporary (not a live stream's;
-    # `.session.json.*.partial` is how recorders before `shadowhand_env.files` named that temporary)
-    stale = (f"episode_*{PARTIAL_SUFFIX}", partial_path(SESSION_FILE).name, f".{SESSION_FILE}.*{PARTIAL_SUFFIX}")
-    for path in [p for pattern in stale for p in out.glob(pattern)]:
-        path.unlink()
-    run_info = {"started": utc_now(), "resumed": bool(cfg.resume), "attempted": 0, "kept": 0}
-    session["runs"].append(run_info)
-    session["status"] = "recording"
+    clear_unfinished(out)
+    run_info = start_run(session, cfg.resume)
     write_json_atomic(out / SESSION_FILE, session)
 
     period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
@@ -161,12 +156,8 @@ def record(config: RecordConfig) -> RecordResult:
         while total is None or attempt < total:
             if cfg.keep is not None and session["kept"] >= cfg.keep:
                 break
-            ep_plan = plan[attempt] if plan is not None else None
-            no_seed = ep_plan is None or ep_plan.get("seed") is None
-            seed = episode_seed(cfg.seed, attempt) if no_seed else int(ep_plan["seed"])
-            length = int((ep_plan or {}).get("length") or length_default)
+            ep_plan, seed, length, stream_episode = _attempt_plan(cfg, plan, attempt, length_default)
             obs, initial_quat, goal_quat = _reset(env, seed, ep_plan)
-            stream_episode = None if ep_plan is None else int(ep_plan.get("episode", attempt))
             if not feed.begin_episode(obs, stream_episode):
                 session["stream_ended"] = True
                 break
@@ -191,14 +182,25 @@ def record(config: RecordConfig) -> RecordResult:
                 _progress(outcome, session, total, steps_done, time.perf_counter() - t_start)
         status = "stream ended" if session["stream_ended"] else "complete"
     finally:
-        session["status"] = status
-        session["source_stats"] = jsonable_stats(getattr(source, "stats", {}))
-        session["feed_stats"] = jsonable_stats(feed.stats)
-        run_info["finished"] = utc_now()
+        end_run(session, run_info, status, source, feed)
         write_json_atomic(out / SESSION_FILE, session)
         source.close()
         env.close()
-    elapsed = time.perf_counter() - t_start
+    return _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
+
+
+def _attempt_plan(cfg: RecordConfig, plan: list[dict] | None, attempt: int, length_default: int):
+    """(the stream's plan for attempt k or None, its reset seed, its length, its stream episode id): a stream
+    that carries its own episodes gives them; else seeded from the run seed, `length_default` steps."""
+    ep_plan = plan[attempt] if plan is not None else None
+    no_seed = ep_plan is None or ep_plan.get("seed") is None
+    seed = episode_seed(cfg.seed, attempt) if no_seed else int(ep_plan["seed"])
+    length = int((ep_plan or {}).get("length") or length_default)
+    stream_episode = None if ep_plan is None else int(ep_plan.get("episode", attempt))
+    return ep_plan, seed, length, stream_episode
+
+
+def _result(cfg: RecordConfig, out: Path, session: dict, kept_paths: list[Path], steps: int, elapsed: float):
     if cfg.progress and session["stream_ended"]:
         cut = session.get("incomplete_steps_at_end")
         tail = f", {cut} steps into the next one (dropped)" if cut else ""
@@ -212,7 +214,7 @@ def record(config: RecordConfig) -> RecordResult:
         rejection_reasons=dict(session["rejection_reasons"]),
         stream_ended=bool(session["stream_ended"]),
         session=session,
-        steps_per_second=steps_done / elapsed if elapsed > 0 else 0.0,
+        steps_per_second=steps / elapsed if elapsed > 0 else 0.0,
     )
 
 

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shadowhand_env.files import atomic_write
+from shadowhand_env.files import PARTIAL_SUFFIX, atomic_write, partial_path
+from teleop.episodes import utc_now
 from teleop.errors import RecordError
 from teleop.mcap_io import load_episodes, project_version
 from teleop.sources.base import Source
@@ -39,6 +40,31 @@ class EpisodeOutcome:
     episode_return: float
     source_episode: int | None = None
     goal_distance: float | None = None  # d(g_init, g_d), rad: for the kept rate per distance bin
+
+
+def clear_unfinished(out: Path) -> None:
+    """Remove the writes a killed run never finished: episode files and session.json's temporary (not a
+    live stream's capture; `.session.json.*.partial` is how recorders before `shadowhand_env.files` named
+    that temporary)."""
+    stale = (f"episode_*{PARTIAL_SUFFIX}", partial_path(SESSION_FILE).name, f".{SESSION_FILE}.*{PARTIAL_SUFFIX}")
+    for path in [p for pattern in stale for p in out.glob(pattern)]:
+        path.unlink()
+
+
+def start_run(session: dict, resumed: bool) -> dict:
+    """Open a run in the session (its own counts and times); the session is recording again."""
+    run_info = {"started": utc_now(), "resumed": bool(resumed), "attempted": 0, "kept": 0}
+    session["runs"].append(run_info)
+    session["status"] = "recording"
+    return run_info
+
+
+def end_run(session: dict, run_info: dict, status: str, source: Source, feed: TickFeed) -> None:
+    """Close the run: how it ended, and the source's and the feed's statistics as they stand."""
+    session["status"] = status
+    session["source_stats"] = jsonable_stats(getattr(source, "stats", {}))
+    session["feed_stats"] = jsonable_stats(feed.stats)
+    run_info["finished"] = utc_now()
 
 
 def episode_filename(number: int) -> str:

@@ -12,9 +12,7 @@ own joint chain from human joint angles, so retargeting it gives the angles back
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import ClassVar
 
 import numpy as np
@@ -135,9 +133,11 @@ def available_generators() -> list[str]:
     return sorted(_GENERATORS)
 
 
-def generators() -> Mapping[str, type[Generator]]:
-    """The generator registry, read-only: name -> generator class."""
-    return MappingProxyType(_GENERATORS)
+def generator_class(name: str) -> type[Generator]:
+    """The generator registered as `name`; a SourceError naming the available ones for another."""
+    if name not in _GENERATORS:
+        raise SourceError(f"unknown generator {name!r}; available: {', '.join(available_generators())}")
+    return _GENERATORS[name]
 
 
 class Generator:
@@ -324,9 +324,7 @@ class Synthetic(Source):
     def __init__(self, config: SyntheticConfig):
         super().__init__()
         generator = config.generator
-        if generator not in _GENERATORS:
-            raise SourceError(f"unknown generator {generator!r}; available: {', '.join(available_generators())}")
-        cls = _GENERATORS[generator]
+        cls = generator_class(generator)
         self.fps = float(config.fps or cls.fps)
         if self.fps <= 0:
             raise SourceError(f"fps must be positive, not {config.fps}")
