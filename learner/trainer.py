@@ -21,10 +21,7 @@ only in where demos go and which terms are on, so they share this one loop:
 
 from __future__ import annotations
 
-import csv
-import io
-import json
-import os
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -34,45 +31,39 @@ import numpy as np
 import torch
 
 from learner.buffer import EpisodeBuffer
-from learner.config import GAIL_ALGOS, IMITATION_ALGOS, TrainConfig
+from learner.config import Algo, TrainConfig
 from learner.ddpg import DDPG, DDPGParams
 from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
 from learner.envpool import make_env_group
-from learner.envs import C_COMB_DEFAULT, EnvInfo, env_info, make_env
+from learner.envs import C_COMB_DEFAULT, env_info
 from learner.her import concat, future_p, gather, her_indices, sample_her
+from learner.plots import plot_learning_curve
 from learner.rollout import EpisodeBatch, concat_batches, seeded_batches
-from learner.schedules import Schedule
+from learner.runs import (
+    CHECKPOINT,
+    FORMAT,
+    METRICS,
+    PHASE_COLUMNS,
+    ROUTE_COLUMNS,
+    SNAPSHOTS,
+    CheckpointError,
+    metrics_csv,
+    read_checkpoint,
+    save_state,
+)
+from learner.schedules import Schedule, expert_fraction
 from learner.selection import Route, select_for_expert
+from shadowhand_env.files import atomic_write
 
-CHECKPOINT = "checkpoint.pt"
-SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
-METRICS = "metrics.csv"
-FORMAT = "goal-sagail-checkpoint/1"
 # what a resumed run takes from the caller; every other setting comes from its checkpoint. `demos` is not
 # compared: the checkpoint holds the demos, and the same folder may be named by another path
 RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "progress", "out", "demos"})
-ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
-PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
-COLUMNS = [
-    "epoch", "env_steps", "success_rate", "mean_return", "train_success_rate", "gail_weight",
-    "expert_batch_fraction", "expert_buffer_episodes", "agent_buffer_episodes", *ROUTE_COLUMNS,
-    "critic_loss", "actor_loss", "q_mean", "bc_loss", "q_filter_pass", "disc_loss", "disc_expert_acc",
-    "disc_agent_acc", "wall_time_s", "epoch_time_s", *PHASE_COLUMNS,
-]  # fmt: skip
-TIME_COLUMNS = ("wall_time_s", "epoch_time_s", *PHASE_COLUMNS)
-"""Wall-clock columns: machine-dependent, so left out of determinism checks. The phase columns say where an
-epoch's time went: collecting episodes (env steps and policy inference), routing/storing/normalisers,
-discriminator updates, policy updates (HER sampling, GAIL reward, DDPG step) and the evaluation."""
 _STAT_COLUMNS = {
     "critic_loss": "train/critic_loss", "actor_loss": "train/actor_loss", "q_mean": "train/q_mean",
     "bc_loss": "train/bc_loss", "q_filter_pass": "train/q_filter_pass", "disc_loss": "disc/loss",
     "disc_expert_acc": "disc/expert_acc", "disc_agent_acc": "disc/agent_acc",
 }  # fmt: skip
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be resumed from; reported, never silently restarted."""
 
 
 @dataclass
@@ -91,75 +82,6 @@ def train(config: TrainConfig, demos=None, resume: bool = False, stop_after_epoc
     the saved settings win; `explicit` names the fields the caller set on purpose (the command line's
     --set, --seed), and one of those that differs from the saved run is refused rather than ignored."""
     return Trainer(config, demos=demos, resume=resume, explicit=explicit).run(stop_after_epoch)
-
-
-def _to_torch(obj):
-    """Checkpoint payload as tensors/containers only, so it loads with torch.load(weights_only=True)."""
-    if isinstance(obj, np.ndarray):
-        return torch.from_numpy(np.ascontiguousarray(obj))
-    if isinstance(obj, dict):
-        return {k: _to_torch(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(_to_torch(v) for v in obj)
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def steps_label(x: float, _pos=None) -> str:
-    """An env-step tick as 200k / 1.2M: raw counts run together once a run passes a few hundred thousand steps."""
-    if abs(x) >= 1e6:
-        return f"{x / 1e6:g}M"
-    return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
-
-
-def steps_axis(ax) -> None:
-    """Label the x axis of an env-step plot in steps, ticks as `steps_label` writes them."""
-    from matplotlib.ticker import FuncFormatter
-
-    ax.set_xlabel("env steps")
-    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
-
-
-def save_figure(fig, path: Path) -> None:
-    """A matplotlib figure as PNG, written atomically, and closed."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write(Path(path), buf.getvalue())
-
-
-def _atomic_torch_save(obj: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
-    os.replace(tmp, path)
-
-
-def _load_state(path: Path, what: str, lead: str = "") -> dict:
-    """A checkpoint or policy snapshot, checked for our format; any failure is one CheckpointError line."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds for a damaged file
-        why = (str(exc).strip().splitlines() or [""])[0][:200]
-        raise CheckpointError(f"{lead}{path} is unreadable ({type(exc).__name__}: {why})") from exc
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise CheckpointError(f"{lead}{path} is not a {FORMAT} {what}")
-    return state
-
-
-def read_checkpoint(run_dir: Path) -> dict:
-    path = Path(run_dir) / CHECKPOINT
-    if not path.exists():
-        raise CheckpointError(f"cannot resume: no {CHECKPOINT} in {run_dir}")
-    return _load_state(path, "checkpoint", "cannot resume: ")
 
 
 def _cpu_has_bf16() -> bool:
@@ -206,41 +128,40 @@ class Trainer:
         self.family = info.family
         self.c_comb = cfg.c_comb if cfg.c_comb is not None else C_COMB_DEFAULT[self.family.kind]
         self.p_future = future_p(cfg.replay_k)
-        imitation = cfg.algo in IMITATION_ALGOS
-        self.gail = cfg.algo in GAIL_ALGOS
-        self.preload = cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "preload"
+        algo = cfg.algorithm
+        self.gail = algo.gail
+        self.preload = algo is Algo.DDPGFD_HER and cfg.ddpgfd_mode == "preload"
 
+        # the run's resolved settings (what config.json and the checkpoint store) go into a copy: the
+        # caller's config is never changed, and nothing below changes this one
+        resolved: dict = {}
         if self.state is None:
-            demo_eps = self._demos(demos) if imitation else []
+            demo_eps, resolved["demos"] = self._demos(demos) if algo.imitation else ([], cfg.demos)
             n_demos = len(demo_eps)
-            cfg.extra = {**cfg.extra, "n_demos": n_demos}
+            resolved["extra"] = {**cfg.extra, "n_demos": n_demos}
             if cfg.anneal_epochs is None:
-                cfg.anneal_epochs = cfg.epochs
+                resolved["anneal_epochs"] = cfg.epochs
         else:
             demo_eps, n_demos = [], int(cfg.extra.get("n_demos", 0))
         demo_len = max([len(e) for e in demo_eps], default=0)
         expert_horizon = int(cfg.extra.get("expert_horizon", max(info.horizon, demo_len)))
-        cfg.extra["expert_horizon"] = expert_horizon
+        resolved["extra"] = {**resolved.get("extra", cfg.extra), "expert_horizon": expert_horizon}
+        cfg = self.cfg = dataclasses.replace(cfg, **resolved)
 
         dims = (info.obs_dim, info.goal_dim, info.act_dim)
         rb_horizon = expert_horizon if self.preload else info.horizon
         self.R_B = EpisodeBuffer(max(1, cfg.buffer_size // info.horizon), rb_horizon, *dims)
         self.R_E = None
-        if imitation and not self.preload:
+        if algo.imitation and not self.preload:
             cap = n_demos
-            if cfg.algo == "goal-sagail":
+            if algo.self_adaptive:
                 cap = cfg.expert_cap or cfg.expert_cap_factor * n_demos
             self.R_E = EpisodeBuffer(max(1, cap), expert_horizon, *dims)
 
         delta_max = max(cfg.delta_start, cfg.delta_end) if self.gail else 0.0
         q_hi = delta_max / (1.0 - cfg.gamma) if cfg.q_clip == "auto" else 0.0
-        params = DDPGParams(
-            gamma=cfg.gamma, polyak=cfg.polyak, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
-            action_l2=cfg.action_l2, hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision,
-            q_lo=-1.0 / (1.0 - cfg.gamma), q_hi=q_hi, bc_loss=cfg.algo == "ddpgfd-her" and cfg.ddpgfd_mode == "bc",
-            prm_loss_weight=cfg.prm_loss_weight, aux_loss_weight=cfg.aux_loss_weight, clip_obs=cfg.clip_obs,
-            norm_clip=cfg.norm_clip, q_filter_precision=cfg.q_filter_precision,
-        )  # fmt: skip
+        bc = algo is Algo.DDPGFD_HER and cfg.ddpgfd_mode == "bc"
+        params = DDPGParams.from_config(cfg, q_hi=q_hi, bc_loss=bc)
         self.agent = DDPG(*dims, info.max_u, params, device)
         self.disc = (
             Discriminator(*dims, info.max_u, cfg.hidden, cfg.layers, cfg.lr_disc, device, cfg.precision)
@@ -268,13 +189,14 @@ class Trainer:
                     f"cannot resume {self.run_dir}: it was trained with {name}={getattr(cfg, name)!r}, "
                     f"not {getattr(given, name)!r} (a resumed run keeps its settings; start a new --out)"
                 )
-        cfg.epochs = max(given.epochs, 1)
-        cfg.progress, cfg.torch_threads = given.progress, given.torch_threads or cfg.torch_threads
-        cfg.env_workers = given.env_workers or cfg.env_workers
-        return cfg
+        return dataclasses.replace(
+            cfg, epochs=max(given.epochs, 1), progress=given.progress,
+            torch_threads=given.torch_threads or cfg.torch_threads, env_workers=given.env_workers or cfg.env_workers,
+        )  # fmt: skip
 
-    def _demos(self, demos) -> list:
-        cfg, info = self.cfg, None
+    def _demos(self, demos) -> tuple[list, str | None]:
+        """The validated demos, and the run's `demos` setting (a note when they were passed in memory)."""
+        cfg, setting = self.cfg, self.cfg.demos
         if demos is None:
             if not cfg.demos:
                 raise ValueError(f"{cfg.algo} learns from demonstrations: pass --demos DIR")
@@ -284,12 +206,12 @@ class Trainer:
             demos = list(demos)
             where = "the given demo list"
             if not cfg.demos:
-                cfg.demos = f"<{len(demos)} episodes passed in memory>"
+                setting = f"<{len(demos)} episodes passed in memory>"
         if not demos:
             raise ValueError(f"{cfg.algo} learns from demonstrations, but {where} holds no episodes")
         info = env_info(self.envs.first, cfg.env_id)
         validate_demos(demos, cfg.env_id, info.obs_dim, info.goal_dim, info.act_dim)
-        return demos
+        return demos, setting
 
     def _add_demos(self, demo_eps) -> None:
         if not demo_eps:
@@ -396,7 +318,7 @@ class Trainer:
 
     def _route(self, batch: EpisodeBatch, routes: np.ndarray) -> np.ndarray:
         """Goal-SAGAIL's self-adaptive expert buffer: which new episodes join R_E (others: R_B)."""
-        if self.cfg.algo != "goal-sagail":
+        if not self.cfg.algorithm.self_adaptive:
             return np.zeros(batch.n, bool)
         n = len(self.R_E)
         gp = np.stack([batch.ag[:, 0], batch.g[:, 0]], axis=1)
@@ -458,12 +380,12 @@ class Trainer:
             "agent": self.agent.state_dict(), "disc": self.disc.state_dict() if self.disc else None,
             "R_B": self.R_B.state_dict(), "R_E": self.R_E.state_dict() if self.R_E is not None else None,
         }  # fmt: skip
-        _atomic_torch_save(state, self.run_dir / CHECKPOINT)
+        save_state(state, self.run_dir / CHECKPOINT)
         (self.run_dir / SNAPSHOTS).mkdir(exist_ok=True)
         snap = {"format": FORMAT, "config": self.cfg.to_dict(), "epoch": self.epoch,
                 "success_rate": self.last_success, "agent": self.agent.policy_state_dict()}  # fmt: skip
-        _atomic_torch_save(snap, self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}.pt")
-        atomic_write(self.run_dir / METRICS, _metrics_csv(self.metrics).encode())
+        save_state(snap, self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}.pt")
+        atomic_write(self.run_dir / METRICS, metrics_csv(self.metrics).encode())
         try:
             plot_learning_curve(self.metrics, self.run_dir / "learning_curve.png", self.cfg.algo)
         except Exception as exc:  # a plot must never kill a run
@@ -529,25 +451,6 @@ class _PhaseClock:
         self.seconds[self._name] = self.seconds.get(self._name, 0.0) + time.perf_counter() - self._t0
 
 
-def expert_fraction(scheduled: float, start: float, floor: str, n_expert: int, n_agent: int) -> float:
-    """Share of a policy batch drawn from R_E, given the schedule's value (0.5 at first, annealed).
-
-    "blend" (default): the batch starts at the schedule's 0.5 (the paper) and anneals toward uniform
-    sampling of R_B u R_E, not toward 0, so that the successful episodes Goal-SAGAIL routes into R_E
-    keep being sampled: f = s + (1 - s / start) * u, with u = R_E's share of all stored transitions.
-    "union": max(s, u). "none": s itself (annealing to 0 ignores R_E at the end).
-    """
-    if n_expert == 0:
-        return 0.0
-    u = n_expert / max(1, n_expert + n_agent)
-    if floor == "blend":
-        w = 1.0 - scheduled / start if start > 0 else 1.0
-        return float(np.clip(scheduled + w * u, 0.0, 1.0))
-    if floor == "union":
-        return float(max(scheduled, u))
-    return float(scheduled)
-
-
 def _push(stats: dict, values: dict) -> None:
     for k, v in values.items():
         stats.setdefault(k, []).append(v)
@@ -556,88 +459,3 @@ def _push(stats: dict, values: dict) -> None:
 def _hms(seconds: float) -> str:
     s = int(seconds)
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
-
-
-def _metrics_csv(rows: list[dict]) -> str:
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: _fmt(row.get(k, "")) for k in COLUMNS})
-    return out.getvalue()
-
-
-def _fmt(v):
-    return repr(float(v)) if isinstance(v, float) else v
-
-
-def read_metrics(run_dir) -> list[dict]:
-    with open(Path(run_dir) / METRICS, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def read_config(run_dir) -> TrainConfig:
-    path = Path(run_dir) / "config.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
-    return TrainConfig.from_dict(json.loads(path.read_text()))
-
-
-def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
-    ax.plot([float(r["env_steps"]) for r in rows], [float(r["success_rate"]) for r in rows], marker="o", ms=3)
-    ax.set(ylabel="success rate", ylim=(-0.02, 1.02), title=title)
-    steps_axis(ax)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save_figure(fig, path)
-
-
-def read_snapshot(run_dir, epoch: int) -> dict:
-    path = Path(run_dir) / SNAPSHOTS / f"epoch-{epoch:04d}.pt"
-    if not path.exists():
-        have = sorted(p.stem.removeprefix("epoch-") for p in (Path(run_dir) / SNAPSHOTS).glob("epoch-*.pt"))
-        raise CheckpointError(f"no policy snapshot for epoch {epoch} in {run_dir} (have: {', '.join(have) or 'none'})")
-    return _load_state(path, "policy snapshot")
-
-
-def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:
-    """The trained agent of a run folder (for `sagail evaluate` and demo generation): the latest one, or the
-    policy saved after `epoch` (1-based, as in metrics.csv). `env_id` runs it on another goal env with the
-    same observation, goal and action sizes (EggRotate's policy on BlockRotateXYZ: a sibling-task expert);
-    the config stays the run's, the info is that of the env the policy runs on."""
-    state = read_checkpoint(Path(run_dir)) if epoch is None else read_snapshot(run_dir, epoch)
-    cfg = TrainConfig.from_dict(state["config"])
-    trained = _env_info(cfg.env_id)
-    info = trained
-    if env_id is not None and env_id != cfg.env_id:
-        info = _env_info(env_id)
-        have, want = _sizes(info), _sizes(trained)
-        if have != want:
-            raise ValueError(f"{run_dir}: its policy was trained on {cfg.env_id} ({want}); {env_id} has {have}")
-    params = DDPGParams(hidden=cfg.hidden, layers=cfg.layers, precision=cfg.precision, clip_obs=cfg.clip_obs,
-                        norm_clip=cfg.norm_clip)  # fmt: skip
-    agent = DDPG(info.obs_dim, info.goal_dim, info.act_dim, info.max_u, params)
-    if epoch is None:
-        agent.load_state_dict(state["agent"])
-    else:
-        agent.load_policy_state_dict(state["agent"])
-    return cfg, info, agent
-
-
-def _env_info(env_id: str) -> EnvInfo:
-    env = make_env(env_id)
-    try:
-        return env_info(env, env_id)
-    finally:
-        env.close()
-
-
-def _sizes(info: EnvInfo) -> str:
-    u = f"{info.max_u:g}"
-    return f"observation {info.obs_dim}, goal {info.goal_dim}, action {info.act_dim} in [-{u}, {u}]"

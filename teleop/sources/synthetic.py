@@ -12,6 +12,7 @@ own joint chain from human joint angles, so retargeting it gives the angles back
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -20,6 +21,7 @@ from shadowhand_env.joints import JOINT_HIGH, JOINT_INDEX, JOINT_LOW, N_JOINTS
 from teleop.frames import Digit, Hand, HandFrame, JointFrame
 from teleop.sources.base import Source, SourceError, register
 from teleop.sources.hands import check_side
+from teleop.timing import CONTROL_RATE_HZ
 
 # ------------------------------------------------------------------------------------- hand model
 # Knuckles (mcp; the thumb's carpometacarpal base) in the palm frame, mm, and bone lengths, mm: a
@@ -131,11 +133,19 @@ def available_generators() -> list[str]:
     return sorted(_GENERATORS)
 
 
+def generator_class(name: str) -> type[Generator]:
+    """The generator registered as `name`; a SourceError naming the available ones for another."""
+    if name not in _GENERATORS:
+        raise SourceError(f"unknown generator {name!r}; available: {', '.join(available_generators())}")
+    return _GENERATORS[name]
+
+
 class Generator:
     name: ClassVar[str] = ""
     produces: ClassVar[str] = "hand"  # "hand" or "joints"
     closed_loop: ClassVar[bool] = False
     fps: ClassVar[float] = 100.0
+    plans_on_env: ClassVar[bool] = False  # takes an `env_id` option: it rehearses on a copy of the task
 
     def __init__(self, rng: np.random.Generator, side: str = "right"):
         self.rng, self.side = rng, side
@@ -265,7 +275,7 @@ class Servo(Generator):
     name = "servo"
     produces = "joints"
     closed_loop = True
-    fps = 25.0
+    fps = CONTROL_RATE_HZ  # one frame a control tick: it answers each observation
 
     def __init__(self, rng, side="right"):
         super().__init__(rng, side)
@@ -291,46 +301,46 @@ class Servo(Generator):
 
 
 # ---------------------------------------------------------------------------------------- source
+@dataclass(frozen=True)
+class SyntheticConfig:
+    generator: str = field(default="grasp", metadata={"flag": "generator"})
+    seed: int = 0
+    duration_s: float | None = None  # or `frames`; default 4 s
+    frames: int | None = None
+    fps: float | None = None  # default: the generator's
+    hand: str = "right"  # "right" | "left", for hand generators
+    options: dict | None = None  # to the generator (e.g. the teleoperator's `TeleopProfile` fields)
+
+
 @register
 class Synthetic(Source):
-    """kwargs: generator (name, default "grasp"), seed, duration_s or frames (default 4 s), fps (default:
-    the generator's), hand ("right" | "left", for hand generators).
-
-    `options` go to the generator (e.g. the teleoperator's `TeleopProfile` fields).
-    `produces` and `closed_loop` follow the generator. stats: frames, generator, seed, fps.
+    """Settings: `SyntheticConfig`. `produces` and `closed_loop` follow the generator. stats: frames,
+    generator, seed, fps.
     """
 
     name = "synthetic"
+    Config = SyntheticConfig
 
-    def __init__(
-        self,
-        generator: str = "grasp",
-        seed: int = 0,
-        duration_s: float | None = None,
-        frames: int | None = None,
-        fps: float | None = None,
-        hand: str = "right",
-        options: dict | None = None,
-    ):
+    def __init__(self, config: SyntheticConfig):
         super().__init__()
-        if generator not in _GENERATORS:
-            raise SourceError(f"unknown generator {generator!r}; available: {', '.join(available_generators())}")
-        cls = _GENERATORS[generator]
-        self.fps = float(fps or cls.fps)
+        generator = config.generator
+        cls = generator_class(generator)
+        self.fps = float(config.fps or cls.fps)
         if self.fps <= 0:
-            raise SourceError(f"fps must be positive, not {fps}")
+            raise SourceError(f"fps must be positive, not {config.fps}")
+        frames = config.frames
         if frames is None:
-            frames = int(round((4.0 if duration_s is None else float(duration_s)) * self.fps))
+            frames = int(round((4.0 if config.duration_s is None else float(config.duration_s)) * self.fps))
         self.n_frames = int(frames)
-        self.seed = seed
+        self.seed = config.seed
         try:
-            self.generator = cls(np.random.default_rng(seed), check_side(hand), **(options or {}))
+            self.generator = cls(np.random.default_rng(config.seed), check_side(config.hand), **(config.options or {}))
         except TypeError as exc:
-            raise SourceError(f"generator {generator!r}: bad options {options}: {exc}") from None
+            raise SourceError(f"generator {generator!r}: bad options {config.options}: {exc}") from None
         self.produces = self.generator.produces  # a generator may choose per instance (a mode option)
         self.closed_loop = cls.closed_loop
         self._k = 0
-        self.stats.update(generator=generator, seed=seed, fps=self.fps)
+        self.stats.update(generator=generator, seed=config.seed, fps=self.fps)
 
     def read(self, observation=None):
         self.stats.update(getattr(self.generator, "stats", {}))  # a generator's own counters, if it keeps any
