@@ -19,7 +19,7 @@ from sagail.errors import UserError
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_SET = ROOT / "recordings" / "teleop-z-200"
 LEAP_SESSION = ROOT / "recordings" / "leap" / "teleop-session.json.lz"
-LEAP_SEED, LEAP_EPISODES = 7, 4  # the seed and length the session file was made with
+LEAP_SEED, LEAP_EPISODES = 8, 4  # the seed and length the session file was made with
 ENV_ID = "ShadowHandBlockRotateZ-v0"
 
 

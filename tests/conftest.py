@@ -27,6 +27,12 @@ def marks():
 
 
 @pytest.fixture(scope="session")
+def window_means():
+    """scripts/window_means.py as a module."""
+    return _script_module(ROOT / "scripts" / "window_means.py")
+
+
+@pytest.fixture(scope="session")
 def learnability_probe():
     """benchmarks/learnability_probe.py as a module."""
     return _script_module(ROOT / "benchmarks" / "learnability_probe.py")

@@ -50,3 +50,17 @@ def test_upto_cuts_and_bad_window_refused(tmp_path, capsys, marks):
     with pytest.raises(SystemExit):
         marks.main([a, "--window", "80000", "40000"])
     assert "--window 80000 40000: START must be >= 0 and <= END" in capsys.readouterr().err
+
+
+def test_window_means_average_each_window_and_leave_out_an_unfinished_one(tmp_path, capsys, window_means):
+    run = tmp_path / "ddpg-her-s3"
+    run.mkdir()
+    run.joinpath("config.json").write_text(TrainConfig(env_id="ToyRotate-v0", seed=3, out=str(run)).to_json())
+    rows = [(1, 20_000, 0.0, 0.1), (2, 40_000, 0.2, 0.3), (3, 60_000, 0.4, 0.1), (4, 80_000, 0.6, 0.5),
+            (5, 100_000, 1.0, 0.9)]  # fmt: skip
+    lines = ["epoch,env_steps,success_rate,train_success_rate"] + [",".join(map(str, r)) for r in rows]
+    run.joinpath("metrics.csv").write_text("\n".join(lines) + "\n")
+    assert window_means.main([str(run), "--every", "40000"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "| run | 0-40k | 40-80k |"  # 80-120k is not finished
+    assert out[2] == "| ToyRotate-v0 ddpg-her s3 | 0.10 / 0.20 | 0.50 / 0.30 |"
