@@ -18,6 +18,7 @@ import numpy as np
 
 
 def run(env_id: str, episodes: int, seed: int = 0) -> float:
+    """Steps/s of the reset + step loop; making the env (URDF or XML load) is not timed."""
     if env_id.startswith("ShadowHand"):
         import shadowhand_env  # noqa: F401
     else:
@@ -41,19 +42,18 @@ def run(env_id: str, episodes: int, seed: int = 0) -> float:
 
 def _worker(args) -> tuple[int, float]:
     env_id, episodes, seed = args
-    t = time.perf_counter()
-    run(env_id, episodes, seed)
-    return episodes * 100, time.perf_counter() - t
+    rate = run(env_id, episodes, seed)
+    return episodes * 100, episodes * 100 / rate
 
 
 def run_parallel(env_id: str, episodes: int, workers: int) -> float:
+    """Aggregate steps/s of `workers` processes stepping at once: all their steps over the longest worker's
+    loop time (the same loop `run` times, so the ratio to one process is like for like)."""
     ctx = mp.get_context("spawn")
     with ctx.Pool(workers) as pool:
-        pool.map(_worker, [(env_id, 1, s) for s in range(workers)])  # warm-up: imports, URDF load
-        t = time.perf_counter()
+        pool.map(_worker, [(env_id, 1, s) for s in range(workers)])  # warm-up: imports
         results = pool.map(_worker, [(env_id, episodes, 100 + s) for s in range(workers)])
-        wall = time.perf_counter() - t
-    return sum(n for n, _ in results) / wall
+    return sum(n for n, _ in results) / max(t for _, t in results)
 
 
 def main() -> None:

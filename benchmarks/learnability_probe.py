@@ -54,8 +54,16 @@ def policy(kind: str, rng: np.random.Generator, dim: int, noise: float, random_e
 
 
 def probe(
-    env_id: str, kind: str, episodes: int, seed: int = 0, noise: float = 0.2, random_eps: float = 0.3, **env_kwargs
+    env_id: str,
+    kind: str,
+    episodes: int,
+    seed: int = 0,
+    noise: float = 0.2,
+    random_eps: float = 0.3,
+    explore: np.ndarray | None = None,
+    **env_kwargs,
 ) -> dict:
+    """`explore`: a mask of the actuators that explore (the others stay at the centre action); None: all."""
     env = make(env_id, **env_kwargs)
     rng = np.random.default_rng(seed)
     on_end, yaw, tilt, signal, success, touched = [], [], [], [], [], []
@@ -65,7 +73,8 @@ def probe(
         ags, ons = [obs["achieved_goal"].copy()], [on_hand(env, env_id, obs)]
         hit = False
         for _ in range(100):
-            obs, _, _, _, info = env.step(policy(kind, rng, env.action_space.shape[0], noise, random_eps))
+            a = policy(kind, rng, env.action_space.shape[0], noise, random_eps)
+            obs, _, _, _, info = env.step(a if explore is None else np.where(explore, a, 0.0))
             ags.append(obs["achieved_goal"].copy())
             ons.append(on_hand(env, env_id, obs))
             hit |= bool(info["is_success"])
@@ -101,6 +110,8 @@ def main() -> None:
     ap.add_argument("--policies", nargs="+", default=["zero", "ddpg", "random"])
     ap.add_argument("--noise", type=float, default=0.2)
     ap.add_argument("--random-eps", type=float, default=0.3)
+    ap.add_argument("--actuators", nargs="*", type=int, default=None, metavar="K",
+                    help="only these actuators explore (action indices; e.g. 0 1 = the wrist)")  # fmt: skip
     ap.add_argument("--physics", nargs="*", default=[], metavar="FIELD=VALUE", help="PhysicsConfig overrides")
     args = ap.parse_args()
     physics = PhysicsConfig(
@@ -111,7 +122,8 @@ def main() -> None:
     for env_id in args.envs:
         for kind in args.policies:
             kw = {"physics": physics} if env_id.startswith("ShadowHand") else {}
-            r = probe(env_id, kind, args.episodes, args.seed, args.noise, args.random_eps, **kw)
+            mask = None if args.actuators is None else np.isin(np.arange(20), args.actuators)
+            r = probe(env_id, kind, args.episodes, args.seed, args.noise, args.random_eps, mask, **kw)
             print(f"{env_id:32s} {kind:7s} {r['on_palm_end']:11.2f} {r['on_palm_steps']:8.2f} {r['yaw_deg']:9.1f} "
                   f"{r['tilt_deg']:8.1f} {r['her_signal']:10.3f} {r['success']:7.2f}", flush=True)  # fmt: skip
 
