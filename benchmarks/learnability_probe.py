@@ -40,7 +40,7 @@ def make(env_id: str, **kwargs):
 
 def on_hand(env, env_id: str, obs) -> bool:
     if env_id.startswith("ShadowHand"):
-        return bool(env._block_on_palm(obs["achieved_goal"][:3]))
+        return bool(env.block_on_palm(obs["achieved_goal"][:3]))
     return bool(obs["achieved_goal"][2] > 0.04)  # Gymnasium-Robotics' own on-palm test at reset
 
 

@@ -10,6 +10,8 @@ joint targets in [-1, 1] (see `joints.action_to_targets`).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from enum import Enum
 from itertools import permutations, product
 
@@ -145,7 +147,7 @@ class ShadowHandBlockEnv(gym.Env):
             raise RuntimeError(f"reset: block did not settle on the palm in {MAX_RESET_TRIES} tries")
         self.initial_quat = initial
         self.reset_tries = tries
-        obs = self._observation()
+        obs = self.observe()
         return obs, {**self._info(obs), "reset_tries": tries}
 
     def step(self, action):
@@ -157,7 +159,7 @@ class ShadowHandBlockEnv(gym.Env):
         targets = J.actuators_to_joints(J.action_to_targets(action))  # clips to [-1, 1]
         self.physics.command(targets)
         self.physics.step()
-        obs = self._observation()
+        obs = self.observe()
         at_goal = bool(self.goal_spec.success(obs["achieved_goal"], obs["desired_goal"]))
         info = self._info(obs, at_goal)
         reward = at_goal - 1.0  # = compute_reward(ag, g, info): the same goal test, computed once
@@ -174,6 +176,46 @@ class ShadowHandBlockEnv(gym.Env):
 
     def close(self) -> None:
         self.physics.close()
+
+    # -- the task's state, for callers that look or plan ahead -----------------------------------------
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current state, as `step` returns it."""
+        q, dq = self.physics.joint_state()
+        pos, quat, lin, ang = self.physics.block_state()
+        quat = canonical(quat)
+        achieved = np.concatenate([pos, quat])
+        obs = np.concatenate([q, dq, lin, ang, pos, quat])
+        return {"observation": obs, "achieved_goal": achieved, "desired_goal": self.goal.copy()}
+
+    def block_on_palm(self, block_pos: np.ndarray | None = None) -> bool:
+        """Whether the block (at `block_pos`, default where it is now) lies on the palm."""
+        if block_pos is None:
+            block_pos = self.physics.block_state()[0]
+        # Block centre in the palm frame: local y is the palm normal (negative = above the palm face),
+        # local x across the palm, local z toward the fingers.
+        local = self.physics.in_palm_frame(block_pos)
+        height = -local[1]
+        return bool(0.0 < height < 0.09 and -0.07 < local[0] < 0.09 and -0.04 < local[2] < 0.14)
+
+    def mirror(self, obs: dict, joint_targets: np.ndarray | None = None) -> None:
+        """Put this env in the state an observation describes (joints, block, goal) with the hand
+        commanded to `joint_targets`: a planning copy mirrors another env's scene this way."""
+        self.goal = np.array(obs["desired_goal"], dtype=np.float64)
+        self.physics.set_state(obs["observation"], joint_targets)
+
+    @contextmanager
+    def checkpoint(self) -> Iterator[Callable[[], None]]:
+        """Saves the world now; yields a function that puts it back. The saved state is freed at exit."""
+        state = self.physics.save()
+        try:
+            yield lambda: self.physics.restore(state)
+        finally:
+            self.physics.remove_state(state)
+
+    def step_joints(self, joint_targets: np.ndarray) -> None:
+        """One control tick toward joint targets (radians, all 24 joints), without the action mapping."""
+        self.physics.command(joint_targets)
+        self.physics.step()
 
     # -- internals -------------------------------------------------------------------------------------
     def _place(self, quat: np.ndarray, rng: np.random.Generator) -> None:
@@ -193,34 +235,17 @@ class ShadowHandBlockEnv(gym.Env):
             ph.step()
         # A block dropped on an edge may still be rocking: give it a little longer while it is on the palm.
         for _ in range(MAX_EXTRA_SETTLE_STEPS):
-            if self._block_at_rest() or not self._block_on_palm():
+            if self._block_at_rest() or not self.block_on_palm():
                 break
             ph.step()
 
     def _block_at_rest(self) -> bool:
         pos, _, lin, ang = self.physics.block_state()
         slow = np.linalg.norm(lin) < REST_LINEAR_SPEED and np.linalg.norm(ang) < REST_ANGULAR_SPEED
-        return bool(slow) and self._block_on_palm(pos)
-
-    def _block_on_palm(self, block_pos: np.ndarray | None = None) -> bool:
-        if block_pos is None:
-            block_pos = self.physics.block_state()[0]
-        # Block centre in the palm frame: local y is the palm normal (negative = above the palm face),
-        # local x across the palm, local z toward the fingers.
-        local = self.physics.in_palm_frame(block_pos)
-        height = -local[1]
-        return bool(0.0 < height < 0.09 and -0.07 < local[0] < 0.09 and -0.04 < local[2] < 0.14)
-
-    def _observation(self) -> dict[str, np.ndarray]:
-        q, dq = self.physics.joint_state()
-        pos, quat, lin, ang = self.physics.block_state()
-        quat = canonical(quat)
-        achieved = np.concatenate([pos, quat])
-        obs = np.concatenate([q, dq, lin, ang, pos, quat])
-        return {"observation": obs, "achieved_goal": achieved, "desired_goal": self.goal.copy()}
+        return bool(slow) and self.block_on_palm(pos)
 
     def _info(self, obs, at_goal: bool | None = None) -> dict:
-        on_palm = self._block_on_palm(obs["achieved_goal"][:3])
+        on_palm = self.block_on_palm(obs["achieved_goal"][:3])
         if at_goal is None:
             at_goal = bool(self.goal_spec.success(obs["achieved_goal"], obs["desired_goal"]))
         return {"is_success": at_goal and on_palm, "block_on_palm": on_palm}

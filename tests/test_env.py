@@ -227,3 +227,24 @@ def test_render_rgb_array():
     img = env.render()
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.std() > 0
     env.close()
+
+
+def test_a_planning_copy_mirrors_the_scene_and_rewinds():
+    env, sim = make(), make()
+    obs, _ = env.reset(seed=3)
+    sim.reset(seed=0)
+    sim.mirror(obs, env.rest_joints)
+    assert np.array_equal(sim.observe()["desired_goal"], obs["desired_goal"])
+    assert np.allclose(sim.observe()["observation"], obs["observation"], atol=1e-9)
+    runs = []
+    with sim.checkpoint() as rewind:
+        for _ in range(2):
+            rewind()
+            for _ in range(5):
+                sim.step_joints(env.rest_joints)
+            runs.append(sim.observe())
+    first, after = runs
+    assert np.array_equal(after["observation"], first["observation"])  # the same start, the same rollout
+    assert sim.block_on_palm() and sim.block_on_palm(after["achieved_goal"][:3])
+    env.close()
+    sim.close()

@@ -224,23 +224,17 @@ class Teleoperator(Generator):
         """Try candidate moves on the planning copy from the perceived state; the best one, if it gains."""
         sim = self._planner()
         self.stats["rehearsals"] += 1
-        sim.goal = np.array(obs["desired_goal"], dtype=np.float64)
-        ph = sim.physics
-        ph.set_state(obs["observation"], self.q)
-        start = ph.save()
+        sim.mirror(obs, self.q)
         best, best_d = None, d_now - self.profile.min_gain
-        try:
+        with sim.checkpoint() as back_to_start:
             for move in self._moves():
-                ph.restore(start)
+                back_to_start()
                 for q in move:
-                    ph.command(q)
-                    ph.step()
-                o = sim._observation()
+                    sim.step_joints(q)
+                o = sim.observe()
                 d = float(rotation_distance(o["achieved_goal"], o["desired_goal"]))
-                if sim._block_on_palm(o["achieved_goal"][:3]) and d < best_d:
+                if sim.block_on_palm(o["achieved_goal"][:3]) and d < best_d:
                     best, best_d = move, d
-        finally:
-            ph.remove_state(start)
         return best
 
     def _planner(self):
