@@ -5,19 +5,44 @@ other idles (the policy forward is tiny); a run that has the machine to itself c
 instances in two workers (`env_workers=2`). With runs side by side the cores are busy anyway: keep 0.
 Both groups give the same episodes for the same seeds (tested), so the setting is not a learning one.
 
-A group is what `rollout.rollout_episodes` steps: `len(group)`, `group[:k]` (the first k instances),
-`reset_batch(seeds)` -> observation dicts, `step_batch(actions)` -> (observation, reward, is_success or
-None) per instance, `first` (a local instance to read spaces and goal rules from) and `close()`.
+A group is what `rollout.rollout_episodes` steps: the `EnvGroup` protocol.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+from collections.abc import Sequence
+from typing import Protocol
 
+import gymnasium as gym
 import numpy as np
 
+# One instance's step: (observation dict, reward, info["is_success"] or None where the env has none).
+StepResult = tuple[dict[str, np.ndarray], float, bool | None]
 
-def _step(env, action):
+
+class EnvGroup(Protocol):
+    """Env instances stepped together, in this process or in workers."""
+
+    @property
+    def first(self) -> gym.Env:
+        """A local instance to read spaces and goal rules from."""
+        ...
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: slice) -> EnvGroup:
+        """The first k instances (`group[:k]`)."""
+        ...
+
+    def reset_batch(self, seeds: Sequence[int] | np.ndarray) -> list[dict[str, np.ndarray]]: ...
+
+    def step_batch(self, actions: np.ndarray) -> list[StepResult]: ...
+
+    def close(self) -> None: ...
+
+
+def _step(env: gym.Env, action) -> StepResult:
     ob, r, _term, _trunc, info = env.step(np.asarray(action).astype(env.action_space.dtype))
     return ob, float(r), (bool(info["is_success"]) if "is_success" in info else None)
 
@@ -25,11 +50,11 @@ def _step(env, action):
 class LocalEnvs:
     """Instances in this process (the default)."""
 
-    def __init__(self, envs: list):
+    def __init__(self, envs: Sequence[gym.Env]):
         self.envs = list(envs)
 
     @property
-    def first(self):
+    def first(self) -> gym.Env:
         return self.envs[0]
 
     def __len__(self) -> int:
@@ -41,10 +66,10 @@ class LocalEnvs:
     def __getitem__(self, index: slice) -> LocalEnvs:
         return LocalEnvs(self.envs[index])
 
-    def reset_batch(self, seeds) -> list[dict]:
+    def reset_batch(self, seeds) -> list[dict[str, np.ndarray]]:
         return [env.reset(seed=int(s))[0] for env, s in zip(self.envs, seeds, strict=True)]
 
-    def step_batch(self, actions) -> list[tuple]:
+    def step_batch(self, actions) -> list[StepResult]:
         return [_step(env, a) for env, a in zip(self.envs, actions, strict=True)]
 
     def close(self) -> None:
@@ -141,10 +166,10 @@ class EnvPool:
                 busy.append(w)
         return [item for w in busy for item in self._receive(w, cmd)]
 
-    def reset_batch(self, seeds) -> list[dict]:
+    def reset_batch(self, seeds) -> list[dict[str, np.ndarray]]:
         return self._scatter("reset", seeds)
 
-    def step_batch(self, actions) -> list[tuple]:
+    def step_batch(self, actions) -> list[StepResult]:
         return self._scatter("step", np.asarray(actions))
 
     def close(self) -> None:
@@ -165,7 +190,7 @@ class EnvPool:
             self.first = None
 
 
-def make_env_group(env_id: str, n: int, workers: int = 0):
+def make_env_group(env_id: str, n: int, workers: int = 0) -> EnvGroup:
     """`n` instances, in this process (workers=0) or in `workers` processes."""
     if workers:
         return EnvPool(env_id, n, workers)

@@ -9,11 +9,30 @@ can be checked exactly.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from learner.buffer import EpisodeBuffer
+
+class EpisodeArrays(Protocol):
+    """What HER reads, indexed [episode, step]: a replay buffer or a batch of fresh episodes."""
+
+    obs: np.ndarray  # (n, T+1, obs)
+    ag: np.ndarray  # (n, T+1, goal): achieved goals, s_0 .. s_T
+    g: np.ndarray  # (n, T, goal): desired goals
+    u: np.ndarray  # (n, T, act)
+
+
+class StoredEpisodes(EpisodeArrays, Protocol):
+    """Episodes of varying length in fixed slots (`buffer.EpisodeBuffer`)."""
+
+    lengths: np.ndarray  # (capacity,): steps in each slot; the first len() slots are filled
+
+    def __len__(self) -> int: ...
+
+
+RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]  # batched (ag', g) -> reward
 
 
 def future_p(replay_k: int) -> float:
@@ -49,7 +68,7 @@ class Transitions(NamedTuple):
     r: np.ndarray  # env reward of (s, a) under the (possibly relabelled) goal
 
 
-def gather(buffer: EpisodeBuffer, idx: HerIndices, reward_fn) -> Transitions:
+def gather(buffer: EpisodeArrays, idx: HerIndices, reward_fn: RewardFn) -> Transitions:
     ep, t = idx.episode, idx.t
     g = buffer.g[ep, t].copy()
     g[idx.relabel] = buffer.ag[ep[idx.relabel], idx.future_t[idx.relabel]]
@@ -59,7 +78,7 @@ def gather(buffer: EpisodeBuffer, idx: HerIndices, reward_fn) -> Transitions:
                        o2=buffer.obs[ep, t + 1], ag2=ag2, r=r)  # fmt: skip
 
 
-def sample_her(buffer: EpisodeBuffer, batch_size: int, rng: np.random.Generator, reward_fn,
+def sample_her(buffer: StoredEpisodes, batch_size: int, rng: np.random.Generator, reward_fn: RewardFn,
                p_future: float = 0.8) -> Transitions:  # fmt: skip
     if len(buffer) == 0:
         raise ValueError("cannot sample from an empty buffer")

@@ -9,12 +9,14 @@ having to save simulator state. The instances live in this process or in worker 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
 
+import gymnasium as gym
 import numpy as np
 
-from learner.envpool import LocalEnvs
+from learner.envpool import EnvGroup, LocalEnvs
 from teleop.episodes import Episode, utc_now
 
 
@@ -77,7 +79,13 @@ def longest_run(flags: np.ndarray) -> int:
     return best
 
 
-def rollout_episodes(envs, horizon: int, policy, seeds, success_fn=None) -> EpisodeBatch:
+Policy = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]  # (obs, ag, g) -> actions, batched
+SuccessFn = Callable[[np.ndarray, np.ndarray], bool]  # (ag, g) -> at the goal, for envs without is_success
+Envs = EnvGroup | Sequence[gym.Env]
+
+
+def rollout_episodes(envs: Envs, horizon: int, policy: Policy, seeds, success_fn: SuccessFn | None = None
+                     ) -> EpisodeBatch:  # fmt: skip
     """Run one episode in each of `envs` (a list of envs or an env group, learner.envpool; reset with
     `seeds`), `policy(obs, ag, g)` batched."""
     envs = envs if hasattr(envs, "step_batch") else LocalEnvs(envs)
@@ -110,7 +118,8 @@ def rollout_episodes(envs, horizon: int, policy, seeds, success_fn=None) -> Epis
     return EpisodeBatch(obs_b, ag_b, g_b, u_b, r_b, s_b)
 
 
-def seeded_batches(envs, horizon: int, policy, rng: np.random.Generator, max_episodes: int, success_fn=None):
+def seeded_batches(envs: Envs, horizon: int, policy: Policy, rng: np.random.Generator, max_episodes: int,
+                   success_fn: SuccessFn | None = None) -> Iterator[tuple[EpisodeBatch, np.ndarray]]:  # fmt: skip
     """Yield (batch, seeds) for `max_episodes` episodes, run len(envs) at a time, each batch's seeds drawn from
     `rng` just before it runs: training collection, evaluation and demo generation all draw this way, so a
     run's seed stream does not depend on which of them consumed it."""
@@ -122,7 +131,8 @@ def seeded_batches(envs, horizon: int, policy, rng: np.random.Generator, max_epi
         left -= len(batch_envs)
 
 
-def seeded_episodes(envs, horizon: int, policy, rng: np.random.Generator, max_episodes: int, success_fn=None):
+def seeded_episodes(envs: Envs, horizon: int, policy: Policy, rng: np.random.Generator, max_episodes: int,
+                    success_fn: SuccessFn | None = None) -> Iterator[tuple[EpisodeBatch, int, int]]:  # fmt: skip
     """Yield (batch, i, seed) episode by episode; the consumer may stop early (evaluation, demo generation
     until N are kept), and no seeds are drawn for batches it never asks for."""
     for batch, seeds in seeded_batches(envs, horizon, policy, rng, max_episodes, success_fn):

@@ -335,7 +335,7 @@ class Trainer:
             if keep.any():
                 buffer.add(batch.obs[keep], batch.ag[keep], batch.g[keep], batch.u[keep], batch.returns[keep])
 
-    def _update_normalizers(self, source, n_samples: int) -> None:
+    def _update_normalizers(self, source: EpisodeBuffer | EpisodeBatch, n_samples: int) -> None:
         lengths = getattr(source, "lengths", None)
         lengths = lengths[: len(source)] if lengths is not None else np.full(source.n, self.info.horizon)
         idx = her_indices(self.rng, lengths, n_samples, self.p_future)
