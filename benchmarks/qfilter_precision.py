@@ -14,6 +14,7 @@ hidden activations, the bf16 filter is close to a coin flip.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 from pathlib import Path
 
@@ -51,7 +52,7 @@ def main() -> None:
         cfg = read_config(args.run_dir)
         if cfg.algorithm is not Algo.DDPGFD_HER:
             raise ValueError(f"{args.run_dir}: a {cfg.algo} run; the Q-filter is DDPGfD+HER's")
-        cfg.torch_threads = args.threads  # the Trainer sets torch's threads from its config
+        cfg = dataclasses.replace(cfg, torch_threads=args.threads)  # the Trainer sets torch's threads from it
         trainer = Trainer(cfg, resume=True)
     except (OSError, ValueError) as e:  # CheckpointError is a ValueError
         raise SystemExit(f"qfilter_precision: {e}") from None

@@ -72,8 +72,11 @@ def check_choice(name: str, value, allowed) -> None:
         raise ValueError(f"{name}={value!r} is not one of {', '.join(a for a in allowed if a is not None)}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainConfig:
+    """Immutable: values resolved when a run starts go into a copy (`dataclasses.replace`), so a config
+    handed to a run is the one it was given, and the run's state lives on the trainer."""
+
     algo: str = "ddpg-her"
     env_id: str = "PointReach-v0"
     out: str = "runs/run"
@@ -134,7 +137,7 @@ class TrainConfig:
     torch_threads: int | None = None
     env_workers: int = 0  # collect in this many worker processes (0: in this one); same episodes either way
     progress: bool = True
-    extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count)
+    extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count); replaced, never edited
 
     @property
     def algorithm(self) -> Algo:

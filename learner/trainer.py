@@ -132,8 +132,8 @@ class Trainer:
         self.gail = algo.gail
         self.preload = algo is Algo.DDPGFD_HER and cfg.ddpgfd_mode == "preload"
 
-        # the run's resolved settings (what config.json and the checkpoint store) go into a copy: the
-        # caller's config is never changed, and nothing below changes this one
+        # the run's resolved settings (what config.json and the checkpoint store) go into a copy of the
+        # frozen config
         resolved: dict = {}
         if self.state is None:
             demo_eps, resolved["demos"] = self._demos(demos) if algo.imitation else ([], cfg.demos)

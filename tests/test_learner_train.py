@@ -218,7 +218,7 @@ def test_success_schedule_and_rotation_env(tmp_path):
     rdemos = generate_demos(rot, scripted_expert(rot), 3, seed=0)
     assert len(rdemos) == 3 and all(d.successes[-1] for d in rdemos)
     cfg = make_config("smoke", env_id=rot, out=str(tmp_path / "r"), algo="goal-sagail", **AUTHORS_OPTIONS)
-    cfg.hidden, cfg.layers = 16, 2
+    cfg = dataclasses.replace(cfg, hidden=16, layers=2)
     rows = train(cfg, demos=rdemos).metrics
     assert rows[0]["gail_weight"] == 0.5  # success schedule, no evaluation yet: 0.5 (1 - 0)
     assert rows[1]["gail_weight"] == pytest.approx(0.5 * (1 - rows[0]["success_rate"]))
@@ -360,3 +360,10 @@ def test_gymnasium_robotics_envs_train_by_id(tmp_path, env_id):
     cfg = make_config("smoke", algo="goal-sagail", env_id=env_id, out=str(tmp_path / "r"), epochs=1)
     rows = train(cfg, demos=[batch.to_episode(0, env_id, 1)]).metrics
     assert rows[-1]["env_steps"] == 4 * info.horizon
+
+
+def test_a_validated_config_is_frozen():
+    cfg = make_config("smoke")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.epochs = 3
+    assert dataclasses.replace(cfg, epochs=3).epochs == 3 and cfg.epochs == 2
