@@ -8,7 +8,6 @@ imported only when asked for, so evaluation works without the MCAP side.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +16,6 @@ import numpy as np
 from learner.envs import make_env
 from learner.rollout import seeded_episodes
 from learner.runs import build_policy
-from shadowhand_env.files import atomic_write
 
 
 @dataclass
@@ -73,13 +71,13 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
             if take:
                 write_episode(path, batch.to_episode(i, info.env_id, ep_seed, source, f"{k:06d}", created))
                 recorded.append(path)
-            attempts.append({
-                "attempt": k, "seed": ep_seed, "length": info.horizon, "kept": take,
-                "reason": None if take else "not successful at the last step",
-                "file": path.name if take else None, "success_steps": int(batch.successes[i].sum()),
-                "episode_return": float(batch.returns[i]),
-                "goal_distance": float(info.family.distance(batch.ag[i, 0], batch.g[i, 0])),
-            })  # fmt: skip
+            attempts.append(dict(
+                attempt=k, seed=ep_seed, length=info.horizon, kept=take,
+                reason=None if take else "not successful at the last step",
+                file=path.name if take else None, success_steps=int(batch.successes[i].sum()),
+                episode_return=float(batch.returns[i]),
+                goal_distance=float(info.family.distance(batch.ag[i, 0], batch.g[i, 0])),
+            ))  # fmt: skip
     finally:
         for env in envs:
             env.close()
@@ -89,15 +87,11 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
 
 
 def _write_session(out: Path, attempts: list[dict], source: str, env_id: str, seed: int, requested: int) -> None:
-    reasons: dict[str, int] = {}
+    """The recorder's session schema with an evaluation's own entries (no runs, statistics or version)."""
+    from teleop.session import EVALUATED_KEYS, SESSION_FILE, Attempt, Session
+
+    session = Session(settings={"source": source, "env_id": env_id, "seed": seed}, episodes_requested=requested)
     for a in attempts:
-        if a["reason"]:
-            reasons[a["reason"]] = reasons.get(a["reason"], 0) + 1
-    kept = sum(a["kept"] for a in attempts)
-    session = {
-        "format": "goal-sagail-session/1", "settings": {"source": source, "env_id": env_id, "seed": seed},
-        "episodes_requested": requested, "attempted": len(attempts), "kept": kept,
-        "rejected": len(attempts) - kept, "rejection_reasons": reasons, "status": "complete",
-        "episodes": attempts,
-    }  # fmt: skip
-    atomic_write(out / "session.json", (json.dumps(session, indent=1) + "\n").encode())
+        session.add(Attempt(**a, keys=EVALUATED_KEYS))
+    session.status = "complete"
+    session.write(out / SESSION_FILE, indent=1)

@@ -44,11 +44,11 @@ import numpy as np
 from shadowhand_env.files import atomic_path, atomic_write
 from shadowhand_env.goals import position_distance, rotation_distance
 from teleop.episodes import Episode
+from teleop.session import SESSION_FILE, Session
 
 N_BINS = 12
 GOAL_DISTANCE_BIN_EDGES = np.linspace(0.0, np.pi, N_BINS + 1)  # rotation: 15° bins over [0, π]
 POSITION_BIN_EDGES = np.linspace(0.0, 0.30, N_BINS + 1)  # position: 2.5 cm bins over [0, 0.30 m]
-SESSION_FILE = "session.json"  # the recorder's (teleop.record.SESSION_FILE)
 SUMMARY_FORMAT = "goal-sagail-analysis/1"
 
 
@@ -248,7 +248,7 @@ def combine(sets: Sequence[SetAnalysis], name: str = "all") -> SetAnalysis:
 # ------------------------------------------------------------------------------------------- session
 
 
-def session_report(session: dict, a: SetAnalysis) -> dict[str, Any]:
+def session_report(session: Session | dict, a: SetAnalysis) -> dict[str, Any]:
     """Kept rate from the recorder's session.json; per distance bin where attempts carry a distance.
 
     The recorder lists every attempt in session["episodes"] (kept flag, file name). An attempt's goal
@@ -256,23 +256,23 @@ def session_report(session: dict, a: SetAnalysis) -> dict[str, Any]:
     measured on its file (in the set's family unit, rad or m). Per-bin rates are given only when every
     attempt has a distance (rates over the kept attempts alone would all be 1).
     """
-    attempts = [e for e in session.get("episodes", []) if isinstance(e, dict)]
-    attempted = int(session.get("attempted", len(attempts)))
-    kept = int(session.get("kept", sum(bool(e.get("kept")) for e in attempts)))
+    s = session if isinstance(session, Session) else Session.from_dict(session)
+    attempts = s.episodes
+    attempted, kept = int(s.attempted), int(s.kept)
     by_file = {Path(f).name: float(d) for f, d in zip(a.files, a.goal_distance, strict=True)}
     dists, kept_flags = [], []
     for e in attempts:
-        d = e.get("goal_distance")
-        if d is None and e.get("kept") and e.get("file"):
-            d = by_file.get(Path(e["file"]).name)
+        d = e.goal_distance
+        if d is None and e.kept and e.file:
+            d = by_file.get(Path(e.file).name)
         dists.append(d)
-        kept_flags.append(bool(e.get("kept")))
+        kept_flags.append(bool(e.kept))
     out: dict[str, Any] = {
         "attempted": attempted,
         "kept": kept,
-        "rejected": int(session.get("rejected", attempted - kept)),
+        "rejected": int(s.rejected),
         "kept_rate": kept / attempted if attempted else None,
-        "rejection_reasons": dict(session.get("rejection_reasons", {})),
+        "rejection_reasons": dict(s.rejection_reasons),
     }
     if attempts and all(d is not None for d in dists):
         edges = a.family.edges
@@ -291,12 +291,12 @@ def session_report(session: dict, a: SetAnalysis) -> dict[str, Any]:
     return out
 
 
-def _load_session(folder: Path) -> dict | None:
+def _load_session(folder: Path) -> Session | None:
     path = folder / SESSION_FILE
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text())
+        return Session.from_dict(json.loads(path.read_text()))
     except (OSError, ValueError) as exc:
         print(f"analyze: {path}: unreadable session file ({exc}); ignored", file=sys.stderr)
         return None

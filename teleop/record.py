@@ -41,7 +41,8 @@ from teleop.mcap_io import project_version, write_episode
 from teleop.record_config import RecordConfig, input_file, load_sources, source_file
 from teleop.session import (
     SESSION_FILE,
-    EpisodeOutcome,
+    Attempt,
+    Session,
     account,
     clear_unfinished,
     end_run,
@@ -49,7 +50,6 @@ from teleop.session import (
     load_session,
     next_number,
     start_run,
-    write_json_atomic,
 )
 from teleop.sources.base import SourceError, make_source
 from teleop.timing import CONTROL_PERIOD_S, CONTROL_RATE_HZ
@@ -64,7 +64,7 @@ class RecordResult:
     paths: list[Path]  # the files kept in this run
     rejection_reasons: dict[str, int]
     stream_ended: bool
-    session: dict[str, Any]
+    session: dict[str, Any]  # session.json as written (`teleop.session.Session.to_dict`)
     steps_per_second: float  # control steps recorded per wall-clock second in this run (MCAP writes included)
 
 
@@ -134,7 +134,7 @@ def record(config: RecordConfig) -> RecordResult:
         raise
     clear_unfinished(out)
     run_info = start_run(session, cfg.resume)
-    write_json_atomic(out / SESSION_FILE, session)
+    session.write(out / SESSION_FILE)
 
     period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
     length_default = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None) or 100
@@ -150,21 +150,21 @@ def record(config: RecordConfig) -> RecordResult:
     steps_done, t_start = 0, time.perf_counter()
     status = "interrupted"
     try:
-        attempt = session["attempted"]
+        attempt = session.attempted
         if plan is None and attempt > 0 and not source.closed_loop:
             _skip_ticks(feed, attempt * length_default)  # resume an open-loop stream where it was cut
         while total is None or attempt < total:
-            if cfg.keep is not None and session["kept"] >= cfg.keep:
+            if cfg.keep is not None and session.kept >= cfg.keep:
                 break
             ep_plan, seed, length, stream_episode = _attempt_plan(cfg, plan, attempt, length_default)
             obs, initial_quat, goal_quat = _reset(env, seed, ep_plan)
             if not feed.begin_episode(obs, stream_episode):
-                session["stream_ended"] = True
+                session.stream_ended = True
                 break
             run = _run_episode(env, feed, obs, length)
             if isinstance(run, StreamEnded):  # incomplete, not attempted
-                session["stream_ended"] = True
-                session["incomplete_steps_at_end"] = run.steps
+                session.stream_ended = True
+                session.incomplete_steps_at_end = run.steps
                 break
             steps_done += len(run.episode)
             outcome = _judge(run.episode, attempt, seed, stream_episode, cfg.hold_steps, env)
@@ -177,13 +177,13 @@ def record(config: RecordConfig) -> RecordResult:
                 number += 1
             attempt += 1
             account(session, run_info, outcome, source, feed)
-            write_json_atomic(out / SESSION_FILE, session)
+            session.write(out / SESSION_FILE)
             if cfg.progress:
                 _progress(outcome, session, total, steps_done, time.perf_counter() - t_start)
-        status = "stream ended" if session["stream_ended"] else "complete"
+        status = "stream ended" if session.stream_ended else "complete"
     finally:
         end_run(session, run_info, status, source, feed)
-        write_json_atomic(out / SESSION_FILE, session)
+        session.write(out / SESSION_FILE)
         source.close()
         env.close()
     return _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
@@ -200,20 +200,20 @@ def _attempt_plan(cfg: RecordConfig, plan: list[dict] | None, attempt: int, leng
     return ep_plan, seed, length, stream_episode
 
 
-def _result(cfg: RecordConfig, out: Path, session: dict, kept_paths: list[Path], steps: int, elapsed: float):
-    if cfg.progress and session["stream_ended"]:
-        cut = session.get("incomplete_steps_at_end")
+def _result(cfg: RecordConfig, out: Path, session: Session, kept_paths: list[Path], steps: int, elapsed: float):
+    if cfg.progress and session.stream_ended:
+        cut = session.incomplete_steps_at_end
         tail = f", {cut} steps into the next one (dropped)" if cut else ""
-        print(f"record: the source ended after {session['attempted']} episodes{tail}", file=sys.stderr)
+        print(f"record: the source ended after {session.attempted} episodes{tail}", file=sys.stderr)
     return RecordResult(
         out_dir=out,
-        attempted=session["attempted"],
-        kept=session["kept"],
-        rejected=session["rejected"],
+        attempted=session.attempted,
+        kept=session.kept,
+        rejected=session.rejected,
         paths=kept_paths,
-        rejection_reasons=dict(session["rejection_reasons"]),
-        stream_ended=bool(session["stream_ended"]),
-        session=session,
+        rejection_reasons=dict(session.rejection_reasons),
+        stream_ended=bool(session.stream_ended),
+        session=session.to_dict(),
         steps_per_second=steps / elapsed if elapsed > 0 else 0.0,
     )
 
@@ -251,16 +251,14 @@ def _open(cfg: RecordConfig):
     return source, env
 
 
-def _judge(
-    ep: Episode, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None
-) -> EpisodeOutcome:
+def _judge(ep: Episode, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None) -> Attempt:
     """The hold filter's verdict on a finished episode (and a guard against a blown-up simulation)."""
     stats = hold_stats(ep.successes)
     reason = stats.reason(hold_steps)
     finite = np.all(np.isfinite(ep.observations)) and np.all(np.isfinite(ep.achieved_goals))
     if reason is None and not finite:
         reason = "non-finite observation (the simulation blew up)"
-    return EpisodeOutcome(
+    return Attempt(
         attempt=attempt,
         seed=seed,
         length=len(ep),
@@ -276,7 +274,7 @@ def _judge(
     )
 
 
-def _metadata(cfg: RecordConfig, o: EpisodeOutcome, episode_id: str, initial_quat, goal_quat) -> dict:
+def _metadata(cfg: RecordConfig, o: Attempt, episode_id: str, initial_quat, goal_quat) -> dict:
     return {
         "episode_id": episode_id,
         "env_id": cfg.env_id,
@@ -368,12 +366,12 @@ def _write(path: Path, metadata: dict, rollout: Rollout, period_ns: int) -> None
                   final_desired_goal=rollout.final_desired_goal)  # fmt: skip
 
 
-def _progress(o: EpisodeOutcome, session: dict, total: int | None, steps: int, elapsed: float) -> None:
+def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float) -> None:
     verdict = f"kept -> {o.file}" if o.kept else f"rejected ({o.reason})"
     rate = steps / elapsed if elapsed > 0 else 0.0
     print(
-        f"record: episode {o.attempt + 1}/{total or '?'} {verdict}; kept {session['kept']}, "
-        f"rejected {session['rejected']}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)",
+        f"record: episode {o.attempt + 1}/{total or '?'} {verdict}; kept {session.kept}, "
+        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)",
         file=sys.stderr,
         flush=True,
     )
@@ -383,7 +381,7 @@ __all__ = [
     "RecordConfig",
     "RecordError",
     "RecordResult",
-    "EpisodeOutcome",
+    "Attempt",
     "SourceError",
     "TickFeed",
     "episode_seed",

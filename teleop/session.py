@@ -5,7 +5,7 @@ after every attempt, so a killed recorder loses at most the episode in progress;
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -14,7 +14,6 @@ import numpy as np
 from shadowhand_env.files import PARTIAL_SUFFIX, atomic_write, partial_path
 from teleop.episodes import utc_now
 from teleop.errors import RecordError
-from teleop.mcap_io import load_episodes, project_version
 from teleop.sources.base import Source
 
 if TYPE_CHECKING:  # annotations only: the session record needs neither module at run time
@@ -25,21 +24,110 @@ SESSION_FILE = "session.json"
 SESSION_FORMAT = "goal-sagail-session/1"
 EPISODE_GLOB = "episode_*.mcap"
 
+# The keys an attempt's entry holds, in file order, by who wrote it: the recorder; the recorder adopting
+# a file on resume (from the file's metadata, which has no goal distance); `sagail evaluate --record`.
+RECORDED_KEYS = ("attempt", "seed", "length", "kept", "reason", "file", "success_steps", "max_hold_steps",
+                 "first_success_step", "episode_return", "source_episode", "goal_distance")  # fmt: skip
+ADOPTED_KEYS = (*RECORDED_KEYS[:-1], "adopted_on_resume")
+EVALUATED_KEYS = ("attempt", "seed", "length", "kept", "reason", "file", "success_steps", "episode_return",
+                  "goal_distance")  # fmt: skip
+
 
 @dataclass
-class EpisodeOutcome:
-    attempt: int
-    seed: int | None
-    length: int
-    kept: bool
-    reason: str | None
-    file: str | None
-    success_steps: int
-    max_hold_steps: int
-    first_success_step: int | None
-    episode_return: float
+class Attempt:
+    """One attempted episode: kept (and its file) or why not. `keys` are the entries it writes, in order."""
+
+    attempt: int = 0
+    seed: int | None = None
+    length: int | None = None
+    kept: bool = False
+    reason: str | None = None
+    file: str | None = None
+    success_steps: int | None = None
+    max_hold_steps: int | None = None
+    first_success_step: int | None = None
+    episode_return: float | None = None
     source_episode: int | None = None
-    goal_distance: float | None = None  # d(g_init, g_d), rad: for the kept rate per distance bin
+    goal_distance: float | None = None  # d(g_init, g_d), rad or m: for the kept rate per distance bin
+    adopted_on_resume: bool = False
+    keys: tuple[str, ...] = field(default=RECORDED_KEYS, compare=False, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.keys}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Attempt:
+        """Missing entries take the defaults; entries the schema does not know are dropped."""
+        known = [k for k in d if k in _ATTEMPT_FIELDS]
+        return cls(**{k: d[k] for k in known}, keys=tuple(known))
+
+
+_ATTEMPT_FIELDS = frozenset(f.name for f in fields(Attempt)) - {"keys"}
+
+# Session keys in file order; the optional ones (None) are left out: an evaluated set has no runs,
+# statistics or version, and `incomplete_steps_at_end` appears once a stream ends mid-episode.
+_SESSION_KEYS = ("format", "version", "settings", "episodes_requested", "attempted", "kept", "rejected",
+                 "rejection_reasons", "stream_ended", "status", "source_stats", "feed_stats", "runs", "episodes",
+                 "incomplete_steps_at_end")  # fmt: skip
+_OPTIONAL = frozenset({"version", "stream_ended", "source_stats", "feed_stats", "runs", "incomplete_steps_at_end"})
+
+
+@dataclass
+class Session:
+    """session.json: the settings, every attempt, the counts; for a recording also the runs that made it
+    and the source's and the feed's statistics."""
+
+    settings: dict[str, Any] = field(default_factory=dict)
+    episodes_requested: int | None = None
+    attempted: int = 0
+    kept: int = 0
+    rejected: int = 0
+    rejection_reasons: dict[str, int] = field(default_factory=dict)
+    status: str = "recording"
+    episodes: list[Attempt] = field(default_factory=list)
+    format: str = SESSION_FORMAT
+    # the recorder's
+    version: str | None = None
+    stream_ended: bool | None = None
+    source_stats: dict | None = None
+    feed_stats: dict | None = None
+    runs: list[dict] | None = None
+    incomplete_steps_at_end: int | None = None
+
+    def add(self, attempt: Attempt, reason_key: str | None = None) -> None:
+        """Count an attempt in; a rejected one under `reason_key` (default its reason)."""
+        self.attempted += 1
+        if attempt.kept:
+            self.kept += 1
+        else:
+            self.rejected += 1
+            key = reason_key or attempt.reason
+            self.rejection_reasons[key] = self.rejection_reasons.get(key, 0) + 1
+        self.episodes.append(attempt)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {}
+        for k in _SESSION_KEYS:
+            v = getattr(self, k)
+            if v is None and k in _OPTIONAL:
+                continue
+            out[k] = [a.to_dict() for a in v] if k == "episodes" else v
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Session:
+        """Read leniently (hand-made files too): entries that are not objects are skipped, and missing
+        counts are those of the listed attempts."""
+        attempts = [Attempt.from_dict(e) for e in d.get("episodes", []) if isinstance(e, dict)]
+        values = {f.name: d[f.name] for f in fields(cls) if f.name in d and f.name != "episodes"}
+        values.setdefault("attempted", len(attempts))
+        values.setdefault("kept", sum(bool(a.kept) for a in attempts))
+        values.setdefault("rejected", values["attempted"] - values["kept"])
+        return cls(**values, episodes=attempts)
+
+    def write(self, path: Path, indent: int = 2) -> None:
+        """Atomically; the recorder's files are indented by 2, `evaluate --record`'s by 1."""
+        atomic_write(path, json.dumps(self.to_dict(), indent=indent) + "\n")
 
 
 def clear_unfinished(out: Path) -> None:
@@ -51,19 +139,19 @@ def clear_unfinished(out: Path) -> None:
         path.unlink()
 
 
-def start_run(session: dict, resumed: bool) -> dict:
+def start_run(session: Session, resumed: bool) -> dict:
     """Open a run in the session (its own counts and times); the session is recording again."""
     run_info = {"started": utc_now(), "resumed": bool(resumed), "attempted": 0, "kept": 0}
-    session["runs"].append(run_info)
-    session["status"] = "recording"
+    session.runs.append(run_info)
+    session.status = "recording"
     return run_info
 
 
-def end_run(session: dict, run_info: dict, status: str, source: Source, feed: TickFeed) -> None:
+def end_run(session: Session, run_info: dict, status: str, source: Source, feed: TickFeed) -> None:
     """Close the run: how it ended, and the source's and the feed's statistics as they stand."""
-    session["status"] = status
-    session["source_stats"] = jsonable_stats(getattr(source, "stats", {}))
-    session["feed_stats"] = jsonable_stats(feed.stats)
+    session.status = status
+    session.source_stats = jsonable_stats(getattr(source, "stats", {}))
+    session.feed_stats = jsonable_stats(feed.stats)
     run_info["finished"] = utc_now()
 
 
@@ -76,30 +164,14 @@ def _episode_number(path: Path) -> int | None:
     return int(stem) if stem.isdigit() else None
 
 
-def write_json_atomic(path: Path, data: dict) -> None:
-    atomic_write(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+def new_session(cfg: RecordConfig) -> Session:
+    from teleop.mcap_io import project_version
+
+    return Session(settings=cfg.recording_settings(), episodes_requested=cfg.episodes, version=project_version(),
+                   stream_ended=False, source_stats={}, feed_stats={}, runs=[])  # fmt: skip
 
 
-def new_session(cfg: RecordConfig) -> dict[str, Any]:
-    return {
-        "format": SESSION_FORMAT,
-        "version": project_version(),
-        "settings": cfg.recording_settings(),
-        "episodes_requested": cfg.episodes,
-        "attempted": 0,
-        "kept": 0,
-        "rejected": 0,
-        "rejection_reasons": {},
-        "stream_ended": False,
-        "status": "recording",
-        "source_stats": {},
-        "feed_stats": {},
-        "runs": [],
-        "episodes": [],
-    }
-
-
-def load_session(cfg: RecordConfig, out: Path) -> dict[str, Any]:
+def load_session(cfg: RecordConfig, out: Path) -> Session:
     path = out / SESSION_FILE
     existing = sorted(out.glob(EPISODE_GLOB))
     if not cfg.resume:
@@ -111,27 +183,29 @@ def load_session(cfg: RecordConfig, out: Path) -> dict[str, Any]:
             raise RecordError(f"{out} has episode files but no {SESSION_FILE}; cannot resume it")
         return new_session(cfg)
     try:
-        session = json.loads(path.read_text())
+        stored = json.loads(path.read_text())
     except ValueError as exc:
         raise RecordError(f"{path}: not readable JSON ({exc})") from None
-    if session.get("format") != SESSION_FORMAT:
+    if not isinstance(stored, dict) or stored.get("format") != SESSION_FORMAT:
         raise RecordError(f"{path}: not a recording session file")
+    session = Session.from_dict(stored)
     want = json.loads(json.dumps(cfg.recording_settings()))
     for key, value in want.items():
-        if session["settings"].get(key) != value:
+        if session.settings.get(key) != value:
             raise RecordError(
-                f"resume: {key} is {value!r} but the session in {out} was recorded with "
-                f"{session['settings'].get(key)!r}"
+                f"resume: {key} is {value!r} but the session in {out} was recorded with {session.settings.get(key)!r}"
             )
     _reconcile(session, out, existing)
-    session["episodes_requested"] = cfg.episodes
+    session.episodes_requested = cfg.episodes
     return session
 
 
-def _reconcile(session: dict, out: Path, existing: list[Path]) -> None:
+def _reconcile(session: Session, out: Path, existing: list[Path]) -> None:
     """Kept files the session does not list (killed between the file's rename and session.json's):
     adopt them from their own metadata, so they are neither lost nor recorded twice."""
-    listed = {e["file"] for e in session["episodes"] if e.get("file")}
+    from teleop.mcap_io import load_episodes
+
+    listed = {a.file for a in session.episodes if a.file}
     for path in existing:
         if path.name in listed:
             continue
@@ -139,25 +213,17 @@ def _reconcile(session: dict, out: Path, existing: list[Path]) -> None:
         if not loaded.episodes:
             raise RecordError(f"resume: {path} is not a readable demo ({loaded.errors[0][1]})")
         md = loaded.episodes[0].metadata
-        attempt = int(md.get("attempt", session["attempted"]))
-        session["episodes"].append(
-            {
-                "attempt": attempt,
-                "seed": md.get("seed"),
-                "length": md.get("length"),
-                "kept": True,
-                "reason": None,
-                "file": path.name,
-                "success_steps": md.get("success_steps"),
-                "max_hold_steps": md.get("max_hold_steps"),
-                "first_success_step": md.get("first_success_step"),
-                "episode_return": md.get("return"),
-                "source_episode": md.get("source_episode"),
-                "adopted_on_resume": True,
-            }
-        )
-        session["kept"] += 1
-        session["attempted"] = max(session["attempted"], attempt + 1)
+        attempt = int(md.get("attempt", session.attempted))
+        session.episodes.append(
+            Attempt(
+                attempt=attempt, seed=md.get("seed"), length=md.get("length"), kept=True, file=path.name,
+                success_steps=md.get("success_steps"), max_hold_steps=md.get("max_hold_steps"),
+                first_success_step=md.get("first_success_step"), episode_return=md.get("return"),
+                source_episode=md.get("source_episode"), adopted_on_resume=True, keys=ADOPTED_KEYS,
+            )
+        )  # fmt: skip
+        session.kept += 1
+        session.attempted = max(session.attempted, attempt + 1)
 
 
 def next_number(out: Path) -> int:
@@ -165,21 +231,12 @@ def next_number(out: Path) -> int:
     return max(numbers) + 1 if numbers else 0
 
 
-def account(session: dict, run_info: dict, o: EpisodeOutcome, source: Source, feed: TickFeed) -> None:
-    session["attempted"] += 1
+def account(session: Session, run_info: dict, o: Attempt, source: Source, feed: TickFeed) -> None:
     run_info["attempted"] += 1
-    if o.kept:
-        session["kept"] += 1
-        run_info["kept"] += 1
-    else:
-        session["rejected"] += 1
-        reasons = session["rejection_reasons"]
-        key = "goal never reached" if o.reason == "goal never reached" else _reason_key(o.reason)
-        reasons[key] = reasons.get(key, 0) + 1
-    entry = asdict(o)
-    session["episodes"].append(entry)
-    session["source_stats"] = jsonable_stats(getattr(source, "stats", {}))
-    session["feed_stats"] = feed.stats
+    run_info["kept"] += o.kept
+    session.add(o, None if o.kept else _reason_key(o.reason))
+    session.source_stats = jsonable_stats(getattr(source, "stats", {}))
+    session.feed_stats = feed.stats
 
 
 def _reason_key(reason: str | None) -> str:

@@ -137,3 +137,12 @@ def test_the_shipped_egg_expert_gives_its_sessions_back(tmp_path, env_id):
     # at most one of the attempts that reached the goal in the session may miss it here (egg 4, block 3 of 8)
     reached = sum(w["success_steps"] > 0 for w in want)
     assert same >= 6 and sum(g["success_steps"] > 0 for g in got) >= reached - 1
+
+
+@pytest.mark.parametrize("path", [SET / "session.json", *EXPERT_SESSIONS.values()], ids=lambda p: p.parent.name)
+def test_the_session_schema_writes_the_shipped_sessions_back_byte_for_byte(tmp_path, path):
+    from teleop.session import Session
+
+    indent = 2 if "version" in json.loads(path.read_text()) else 1  # the recorder's, else evaluate's
+    Session.from_dict(json.loads(path.read_text())).write(tmp_path / "session.json", indent=indent)
+    assert (tmp_path / "session.json").read_bytes() == path.read_bytes()
