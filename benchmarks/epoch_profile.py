@@ -24,9 +24,7 @@ from pathlib import Path
 
 import torch
 
-from learner.config import PRECISIONS
-
-ALGOS = ("ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail")
+from learner.config import ALGOS, PRECISIONS
 
 
 class _Timers:

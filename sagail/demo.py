@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from teleop.mcap_io import load_episodes
     from teleop.record import RecordConfig, record
     from teleop.replay import replay, resimulate
+    from teleop.session import SESSION_FILE
 
     out = Path(args.out)
     demos = Path(args.demos)
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         source="synthetic", out_dir=teleop_dir, env_id=ENV_ID, episodes=args.episodes, seed=args.seed,
         source_kwargs={"generator": "teleoperator", "seed": args.seed, "duration_s": args.episodes * 4.0,
                        "options": {"env_id": ENV_ID}},
-        resume=(teleop_dir / "session.json").exists(),
+        resume=(teleop_dir / SESSION_FILE).exists(),
     ))  # fmt: skip
     print(f"      kept {res.kept} of {res.attempted} ({time.perf_counter() - t:.0f} s)", file=sys.stderr)
     outputs["teleoperator demos"] = teleop_dir
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     leap_dir = out / "leap"
     res_leap = record(RecordConfig(
         source="leap-replay", out_dir=leap_dir, env_id=ENV_ID, episodes=LEAP_EPISODES, seed=LEAP_SEED,
-        source_kwargs={"path": str(LEAP_SESSION)}, resume=(leap_dir / "session.json").exists(),
+        source_kwargs={"path": str(LEAP_SESSION)}, resume=(leap_dir / SESSION_FILE).exists(),
     ))  # fmt: skip
     print(f"      kept {res_leap.kept} of {res_leap.attempted} ({time.perf_counter() - t:.0f} s)", file=sys.stderr)
     outputs["Leap-session demos"] = leap_dir
