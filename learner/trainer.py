@@ -132,8 +132,8 @@ class Trainer:
         self.gail = algo.gail
         self.preload = algo is Algo.DDPGFD_HER and cfg.ddpgfd_mode == "preload"
 
-        # the run's resolved settings (what config.json and the checkpoint store) go into a copy: the
-        # caller's config is never changed, and nothing below changes this one
+        # the run's resolved settings (what config.json and the checkpoint store) go into a copy of the
+        # frozen config
         resolved: dict = {}
         if self.state is None:
             demo_eps, resolved["demos"] = self._demos(demos) if algo.imitation else ([], cfg.demos)
@@ -335,7 +335,7 @@ class Trainer:
             if keep.any():
                 buffer.add(batch.obs[keep], batch.ag[keep], batch.g[keep], batch.u[keep], batch.returns[keep])
 
-    def _update_normalizers(self, source, n_samples: int) -> None:
+    def _update_normalizers(self, source: EpisodeBuffer | EpisodeBatch, n_samples: int) -> None:
         lengths = getattr(source, "lengths", None)
         lengths = lengths[: len(source)] if lengths is not None else np.full(source.n, self.info.horizon)
         idx = her_indices(self.rng, lengths, n_samples, self.p_future)
