@@ -18,7 +18,7 @@ Defaults follow the paper's text; the choices of the authors' public code are on
 | epochs               | 50        | 50             | 2             |
 
 cpu keeps the paper's 40 policy batches a cycle but at batch 256 (one 5120 update costs ~130 ms on
-2 cores, facts section 7) and collects 4 episodes a cycle instead of 40, so the ratio of sampled
+2 cores, benchmarks/learner_throughput.py) and collects 4 episodes a cycle instead of 40, so the ratio of sampled
 transitions to new env steps stays within ~2x of the paper's (25.6 vs 51 per step); it uses the
 authors' 3 x 256 nets and evaluates on 10 episodes. An epoch of cpu is 40 episodes, of paper 2000.
 """
@@ -211,7 +211,7 @@ AUTHORS_OPTIONS: dict = dict(
     layers=3, delta_schedule="success", expert_fraction_schedule="success", gail_mix="add", q_clip="env",
     ddpgfd_mode="preload", require_final_success=True, trivial_return=-2.0,
 )  # fmt: skip
-"""The authors' public code where it differs from the paper's text (facts section 1)."""
+"""The authors' public code where it differs from the paper's text (its settings file and training loop)."""
 
 
 def make_config(preset: str = "paper", **overrides) -> TrainConfig:

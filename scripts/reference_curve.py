@@ -1,4 +1,4 @@
-"""DDPG+HER against the published single-process curve (facts section 2): our run's test success per paper
+"""DDPG+HER against the published single-process curve (the authors' earlier HER plots): our run's test success per paper
 epoch beside the published points, as a figure and a table.
 
     python scripts/reference_curve.py runs/gymrobotics/FetchPush-v4/ddpg-her-s0 \

@@ -1,6 +1,6 @@
 """The hold filter: keep a demo only when its goal was reached and then held.
 
-The rule (facts.md section 1, stricter than the 2020 recorder, which stopped at the first success): an
+The rule (the paper's, stricter than the 2020 recorder, which stopped at the first success): an
 episode is kept when the desired goal is reached at some step and held continuously for MORE than
 `hold_steps` control steps (default 5, so at least 6 consecutive successes). A lucky pass through the goal
 region is not a demonstration of reaching it.
