@@ -18,7 +18,8 @@ from pathlib import Path
 import gymnasium as gym
 
 from learner.config import make_config
-from learner.trainer import read_metrics, train
+from learner.runs import read_metrics
+from learner.trainer import train
 from shadowhand_env.physics import PhysicsConfig
 
 PHYSICS = {
