@@ -1,5 +1,5 @@
-"""DDPG+HER against the published single-process curve (the authors' earlier HER plots): our run's test success per paper
-epoch beside the published points, as a figure and a table.
+"""DDPG+HER against the published single-process curve (the authors' earlier HER plots): our run's test
+success per paper epoch beside the published points, as a figure and a table.
 
     python scripts/reference_curve.py runs/gymrobotics/FetchPush-v4/ddpg-her-s0 \
         --out docs/results/fetchpush-ddpg-her-reference.png [--floor-episodes 200]
