@@ -8,6 +8,7 @@ imported only when asked for, so evaluation works without the MCAP side.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,15 +49,17 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
         raise ValueError("keep needs record and must be at least 1")
     cfg, info, agent = build_policy(run_dir, epoch, env_id)
     write_episode = _writer() if record is not None else None
-    n_envs = max(1, min(episodes, num_envs or cfg.num_envs))
-    envs = [make_env(info.env_id) for _ in range(n_envs)]
     rng = np.random.default_rng(seed)
     successes, returns, recorded, attempts = [], [], [], []
     source = f"policy:{cfg.algo}:{Path(run_dir).name}" + (f":epoch-{epoch}" if epoch is not None else "")
     source += f":trained-on-{cfg.env_id}" if info.env_id != cfg.env_id else ""
     out = Path(record) if record is not None else None
+    settings = {"source": source, "env_id": info.env_id, "seed": seed}
     if out is not None:
+        have = _own_output(out, settings)  # refuses a folder holding anything else before any env runs
         out.mkdir(parents=True, exist_ok=True)
+    n_envs = max(1, min(episodes, num_envs or cfg.num_envs))
+    envs = [make_env(info.env_id) for _ in range(n_envs)]
     try:
         for batch, i, ep_seed in seeded_episodes(envs, info.horizon, lambda o, ag, g: agent.act(o, g), rng,
                                                  episodes, info.family.success):  # fmt: skip
@@ -68,8 +71,9 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
             returns.append(float(batch.returns[i]))
             take = write_episode is not None and (ok or not only_successful)
             path = out / f"episode_{k:06d}.mcap" if take else None
-            if take:
+            if take and path.name not in have:  # a resumed evaluation keeps the files it already wrote
                 write_episode(path, batch.to_episode(i, info.env_id, ep_seed, source, f"{k:06d}", created))
+            if take:
                 recorded.append(path)
             attempts.append(dict(
                 attempt=k, seed=ep_seed, length=info.horizon, kept=take,
@@ -82,15 +86,45 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
         for env in envs:
             env.close()
     if out is not None:
-        _write_session(out, attempts, source, info.env_id, seed, episodes)
+        _write_session(out, attempts, settings, episodes)
     return EvalResult(len(attempts), float(np.mean(successes)), float(np.mean(returns)), recorded)
 
 
-def _write_session(out: Path, attempts: list[dict], source: str, env_id: str, seed: int, requested: int) -> None:
+def _own_output(out: Path, settings: dict) -> set[str]:
+    """The episode files already in `out` when it is this very evaluation's earlier output (same policy
+    source, env and seed: the rollouts are seeded, so the files it holds are the ones it would write);
+    any other content is stored demos, and recording over them is refused."""
+    from teleop.mcap_io import read_episode
+    from teleop.session import EPISODE_GLOB, SESSION_FILE
+
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--record {out} exists and is not a directory")
+    session_path, files = out / SESSION_FILE, sorted(out.glob(EPISODE_GLOB)) if out.is_dir() else []
+    if not files and not session_path.exists():
+        return set()
+    refuse = ValueError(f"--record {out} already holds demos not written by this evaluation; pick a new folder")
+    if session_path.exists():
+        try:
+            stored = json.loads(session_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            raise refuse from None
+        if not isinstance(stored, dict) or stored.get("settings") != settings:
+            raise refuse
+    else:  # killed before its session.json: each file says which policy wrote it
+        for path in files:
+            try:
+                if read_episode(path).metadata.get("source") != settings["source"]:
+                    raise refuse
+            except ValueError:
+                raise refuse from None
+    return {p.name for p in files}
+
+
+def _write_session(out: Path, attempts: list[dict], settings: dict, requested: int) -> None:
     """The recorder's session schema with an evaluation's own entries (no runs, statistics or version)."""
     from teleop.session import EVALUATED_KEYS, SESSION_FILE, Attempt, Session
 
-    session = Session(settings={"source": source, "env_id": env_id, "seed": seed}, episodes_requested=requested)
+    session = Session(settings=dict(settings), episodes_requested=requested)
     for a in attempts:
         session.add(Attempt(**a, keys=EVALUATED_KEYS))
     session.status = "complete"

@@ -4,12 +4,17 @@ Each subcommand lives in its own module (imported lazily, so `sagail --help` doe
 `add_arguments(parser)` and `run(args) -> int`. Errors the user can fix exit 2 with one line. Ctrl-C (exit
 130) and SIGTERM (exit 143: `kill`, a batch scheduler's preemption) stop a command the same way, through
 the paths that keep what is stored: the trainer's last checkpoint, the recorder's finished episodes.
+
+One error boundary: the project's errors (`UserError`, and the ValueError family its layers raise) and
+OSError (with the path and the cause: no space, read-only, exists) are one line and exit 2; anything else
+is a bug, one line saying so and exit 1, with the traceback under `--debug` or SAGAIL_DEBUG=1.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -39,11 +44,13 @@ def _raise_terminated(signum, frame):
 
 def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, dict]:
     parser = argparse.ArgumentParser(prog="sagail", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = {}
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
         if name == wanted:  # import only the module that will run
             mod = importlib.import_module(module)
             mod.add_arguments(p)
@@ -58,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    debug = bool(getattr(args, "debug", False)) or os.environ.get("SAGAIL_DEBUG", "") not in ("", "0")
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
     try:
@@ -68,13 +76,31 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"sagail {args.command}: interrupted", file=sys.stderr)
         return 130
-    except (UserError, FileNotFoundError, ValueError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"sagail {args.command}: error: {msg}", file=sys.stderr)
+    except (UserError, ValueError, OSError) as exc:
+        if debug:
+            raise
+        print(f"sagail {args.command}: error: {error_line(exc)}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        if debug:
+            raise
+        why = (str(exc).strip().splitlines() or [""])[0][:200]
+        print(f"sagail {args.command}: internal error ({type(exc).__name__}: {why}); rerun with --debug or "
+              f"SAGAIL_DEBUG=1 for the traceback", file=sys.stderr)  # fmt: skip
+        return 1
     finally:
         if in_main_thread:
             signal.signal(signal.SIGTERM, previous)
+
+
+def error_line(exc: BaseException) -> str:
+    """One line for a user-fixable error; an OSError names its path and its cause (strerror: "No space
+    left on device", "Read-only file system", "File exists"), not Python's `[Errno N]` repr."""
+    if isinstance(exc, OSError) and exc.strerror:
+        paths = " -> ".join(str(p) for p in (exc.filename, exc.filename2) if p is not None)
+        return f"{paths}: {exc.strerror}" if paths else exc.strerror
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 if __name__ == "__main__":

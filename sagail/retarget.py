@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from sagail.errors import UserError
 from teleop.retarget import DEFAULT_ALPHA, retarget_file
@@ -24,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not 0.0 < args.alpha <= 1.0:
         raise UserError(f"--alpha must be in (0, 1], not {args.alpha}")
+    if Path(args.out).exists():  # a joint-stream file may be someone's only copy of a session
+        raise UserError(f"--out {args.out} already exists; pick a new file")
     summary = retarget_file(
         args.file,
         args.out,

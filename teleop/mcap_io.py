@@ -345,12 +345,16 @@ class DemoWriter:
         if not self._final:
             self.abort()
             raise RuntimeError(f"{self.path.name}: finish without add_final")
-        with _zstd_level(ZSTD_LEVEL):  # the episode's single chunk is compressed here
-            self._writer.finish()
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._file.close()
-        os.replace(self.partial, self.path)
+        try:
+            with _zstd_level(ZSTD_LEVEL):  # the episode's single chunk is compressed here
+                self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+            os.replace(self.partial, self.path)
+        except BaseException:  # disk full, read-only: no half-written file left behind
+            self.abort()
+            raise
         return self.path
 
     def abort(self) -> None:

@@ -128,13 +128,13 @@ def record(config: RecordConfig) -> RecordResult:
     try:
         out.mkdir(parents=True, exist_ok=True)
         session = load_session(cfg, out)
+        clear_unfinished(out)
+        run_info = start_run(session, cfg.resume)
+        session.write(out / SESSION_FILE)
     except BaseException:
         source.close()
         env.close()
         raise
-    clear_unfinished(out)
-    run_info = start_run(session, cfg.resume)
-    session.write(out / SESSION_FILE)
 
     period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
     length_default = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None) or 100
@@ -181,11 +181,21 @@ def record(config: RecordConfig) -> RecordResult:
             if cfg.progress:
                 _progress(outcome, session, total, steps_done, time.perf_counter() - t_start)
         status = "stream ended" if session.stream_ended else "complete"
+    except OSError as exc:  # a failed write (disk full, read-only): say so in the session
+        status = "failed"
+        run_info["error"] = f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
+        raise
     finally:
         end_run(session, run_info, status, source, feed)
-        session.write(out / SESSION_FILE)
-        source.close()
-        env.close()
+        try:
+            session.write(out / SESSION_FILE)
+        except OSError:
+            if status in ("complete", "stream ended"):
+                raise
+            # the error already on its way is the one to report; session.json keeps its last good write
+        finally:
+            source.close()
+            env.close()
     return _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
 
 
