@@ -72,6 +72,62 @@ def check_choice(name: str, value, allowed) -> None:
         raise ValueError(f"{name}={value!r} is not one of {', '.join(a for a in allowed if a is not None)}")
 
 
+# Every numeric setting's range: (int or float, low, high, None allowed). A bracket is inclusive, a
+# parenthesis exclusive: "[1, inf)" is at least 1, "[0, 1)" excludes 1 (gamma=1 makes the Q clip 1/(1-gamma)
+# infinite). Sizes of 0 would run and learn nothing (n_batches=0) or fail deep inside (hidden=0).
+RANGES: dict[str, tuple[type, str, str, bool]] = {
+    "seed": (int, "[0", "inf)", False),
+    "epochs": (int, "[1", "inf)", False),
+    "n_cycles": (int, "[1", "inf)", False),
+    "episodes_per_cycle": (int, "[1", "inf)", False),
+    "num_envs": (int, "[1", "inf)", False),
+    "n_batches": (int, "[1", "inf)", False),
+    "batch_size": (int, "[1", "inf)", False),
+    "disc_batches": (int, "[1", "inf)", False),
+    "disc_batch_size": (int, "[2", "inf)", False),  # half expert, half agent
+    "n_test_episodes": (int, "[1", "inf)", False),
+    "buffer_size": (int, "[1", "inf)", False),
+    "hidden": (int, "[1", "inf)", False),
+    "layers": (int, "[1", "inf)", False),
+    "gamma": (float, "[0", "1)", False),
+    "polyak": (float, "[0", "1]", False),
+    "lr_actor": (float, "(0", "inf)", False),
+    "lr_critic": (float, "(0", "inf)", False),
+    "lr_disc": (float, "(0", "inf)", False),
+    "action_l2": (float, "[0", "inf)", False),
+    "noise_eps": (float, "[0", "inf)", False),
+    "random_eps": (float, "[0", "1]", False),
+    "replay_k": (int, "[0", "inf)", False),
+    "clip_obs": (float, "(0", "inf)", False),
+    "norm_clip": (float, "(0", "inf)", False),
+    "prm_loss_weight": (float, "[0", "inf)", False),
+    "aux_loss_weight": (float, "[0", "inf)", False),
+    "delta_start": (float, "[0", "1]", False),
+    "delta_end": (float, "[0", "1]", False),
+    "expert_fraction_start": (float, "[0", "1]", False),
+    "expert_fraction_end": (float, "[0", "1]", False),
+    "anneal_epochs": (int, "[1", "inf)", True),
+    "c_comb": (float, "(0", "inf)", True),
+    "expert_cap_factor": (int, "[1", "inf)", False),
+    "expert_cap": (int, "[1", "inf)", True),
+    "trivial_return": (float, "(-inf", "inf)", True),
+    "torch_threads": (int, "[1", "inf)", True),
+}  # fmt: skip
+
+
+def check_range(name: str, value, kind: type, lo: str, hi: str, optional: bool) -> None:
+    """One line naming the setting, its value and its range; a bool or a string is not a number."""
+    if value is None and optional:
+        return
+    numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not numeric or (kind is int and not isinstance(value, int)):
+        raise ValueError(f"{name}={value!r} must be {'an integer' if kind is int else 'a number'} in {lo}, {hi}")
+    low, high = float(lo[1:]), float(hi[:-1])
+    inside = (value >= low if lo[0] == "[" else value > low) and (value <= high if hi[-1] == "]" else value < high)
+    if not inside or value != value:  # NaN compares false everywhere
+        raise ValueError(f"{name}={value!r} is outside {lo}, {hi}")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Immutable: values resolved when a run starts go into a copy (`dataclasses.replace`), so a config
@@ -155,9 +211,8 @@ class TrainConfig:
         }  # fmt: skip
         for name, allowed in choices.items():
             check_choice(name, getattr(self, name), allowed)
-        for name in ("epochs", "n_cycles", "episodes_per_cycle", "num_envs", "batch_size", "n_test_episodes"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be at least 1")
+        for name, (kind, lo, hi, optional) in RANGES.items():
+            check_range(name, getattr(self, name), kind, lo, hi, optional)
         if not 0 <= self.env_workers <= self.num_envs:
             raise ValueError(f"env_workers={self.env_workers} must be 0 to num_envs ({self.num_envs})")
         return self

@@ -106,6 +106,8 @@ class Trainer:
         device = cfg.device
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
+        if device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device=cuda but torch sees no CUDA device; use device=cpu or auto")
         self.device = device
         if cfg.precision == "bf16" and device == "cpu" and not _cpu_has_bf16():
             print("warning: precision=bf16 on a CPU without AMX or AVX512-BF16 runs several times slower than fp32 "

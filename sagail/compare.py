@@ -6,6 +6,8 @@ import argparse
 import os
 from pathlib import Path
 
+from sagail.errors import UserError
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
@@ -15,6 +17,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     from learner.compare import compare_runs, format_table
 
+    seen: dict[str, str] = {}
+    for d in args.run_dirs:  # one run named twice would count as two seeds
+        key = os.path.realpath(d)
+        if key in seen:
+            raise UserError(f"run {d} is named twice (also as {seen[key]}); name each run once")
+        seen[key] = d
     parents = [os.path.dirname(os.path.abspath(d)) for d in args.run_dirs]
     out = args.out or Path(os.path.commonpath(parents)) / "compare"
     table, plot = compare_runs(args.run_dirs, out)

@@ -592,6 +592,40 @@ def _array(rows: list[dict], key: str, topic: str) -> np.ndarray:
     return arr
 
 
+def _objects(rows: list, topic: str) -> list[dict]:
+    """Every message a JSON object: a list or a number under a demo channel is a damaged file, not a bug."""
+    for i, r in enumerate(rows):
+        if not isinstance(r, dict):
+            raise DemoFileError(f"{topic}: message {i} is a JSON {type(r).__name__}, not an object")
+    return rows
+
+
+QUAT_NORM_TOLERANCE = 1e-3  # a written quaternion is unit to ~1e-12; a foreign one off by more is not one
+
+
+def _check_step_values(steps: list[dict], arrays: dict[str, np.ndarray]) -> None:
+    """The field types a number array cannot tell: `is_success` a JSON boolean (the string "false" is
+    truthy), `reward` a number (not a boolean); every value finite; for 7-d goals, w,x,y,z unit
+    quaternions. The message names the step, so one damaged file is reported and skipped."""
+    for t, s in enumerate(steps):
+        if not isinstance(s["is_success"], bool):
+            raise DemoFileError(f"{STEP_TOPIC}: step {t}: is_success is {s['is_success']!r}, not true or false")
+        if isinstance(s["reward"], bool) or not isinstance(s["reward"], (int, float)):
+            raise DemoFileError(f"{STEP_TOPIC}: step {t}: reward is {s['reward']!r}, not a number")
+    for key, arr in arrays.items():
+        bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
+        if bad.size:
+            raise DemoFileError(f"{STEP_TOPIC}: step {int(bad[0])}: {key} is not finite")
+    for key in ("achieved_goal", "desired_goal"):
+        arr = arrays[key]
+        if arr.shape[1] == 7:
+            off = np.flatnonzero(np.abs(np.linalg.norm(arr[:, 3:7], axis=1) - 1.0) > QUAT_NORM_TOLERANCE)
+            if off.size:
+                t = int(off[0])
+                norm = float(np.linalg.norm(arr[t, 3:7]))
+                raise DemoFileError(f"{STEP_TOPIC}: step {t}: {key} quaternion has norm {norm:.4g}, not 1")
+
+
 def _check_sequence(rows: list[dict], topic: str) -> None:
     for i, r in enumerate(rows):
         if r.get("t") != i:
@@ -614,8 +648,8 @@ def read_episode(path: str | os.PathLike, *, allow_partial: bool = False) -> Epi
     if METADATA_NAME not in raw.metadata:
         raise DemoFileError("no 'episode' metadata record")
     metadata = decode_metadata(raw.metadata[METADATA_NAME])
-    steps = _decode(raw.messages.get(STEP_TOPIC, []), STEP_TOPIC)
-    finals = _decode(raw.messages.get(FINAL_TOPIC, []), FINAL_TOPIC)
+    steps = _objects(_decode(raw.messages.get(STEP_TOPIC, []), STEP_TOPIC), STEP_TOPIC)
+    finals = _objects(_decode(raw.messages.get(FINAL_TOPIC, []), FINAL_TOPIC), FINAL_TOPIC)
     _check_sequence(steps, STEP_TOPIC)
     truncated = not raw.complete
     if truncated:
@@ -644,6 +678,8 @@ def read_episode(path: str | os.PathLike, *, allow_partial: bool = False) -> Epi
         successes = np.array([s["is_success"] for s in steps], dtype=bool)
     except (KeyError, TypeError, ValueError):
         raise DemoFileError(f"{STEP_TOPIC}: message without a numeric reward or is_success") from None
+    _check_step_values(steps, {"observation": obs, "achieved_goal": ag, "desired_goal": dg, "action": actions,
+                               "reward": rewards})  # fmt: skip
     if not truncated and metadata.get("length") not in (None, T):
         raise DemoFileError(f"metadata length {metadata.get('length')} but {T} /step messages")
 

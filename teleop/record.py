@@ -126,6 +126,7 @@ def record(config: RecordConfig) -> RecordResult:
     out = _check_config(cfg)
     source, env = _open(cfg)  # bad input fails here, before anything is created under --out
     try:
+        _check_hold(cfg, env)
         out.mkdir(parents=True, exist_ok=True)
         session = load_session(cfg, out)
         clear_unfinished(out)
@@ -233,6 +234,8 @@ def _check_config(cfg: RecordConfig) -> Path:
         raise RecordError(f"--episodes must be >= 0, got {cfg.episodes}")
     if cfg.hold_steps < 0:
         raise RecordError(f"--hold-steps must be >= 0, got {cfg.hold_steps}")
+    if cfg.keep is not None and cfg.keep < 1:
+        raise RecordError(f"--keep must be >= 1, got {cfg.keep}")
     if cfg.hand not in ("right", "left"):
         raise RecordError(f"--hand must be right or left, got {cfg.hand!r}")
     if cfg.episode_length is not None and cfg.episode_length < 1:
@@ -246,6 +249,13 @@ def _check_config(cfg: RecordConfig) -> Path:
     if not cfg.resume and (out / SESSION_FILE).exists():
         load_session(cfg, out)  # refuses before anything is opened
     return out
+
+
+def _check_hold(cfg: RecordConfig, env) -> None:
+    """An episode of T steps holds the goal at most T steps, so K >= T would reject every attempt."""
+    length = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None)
+    if length is not None and cfg.hold_steps >= length:
+        raise RecordError(f"--hold-steps {cfg.hold_steps} needs episodes longer than it; they have {length} steps")
 
 
 def _open(cfg: RecordConfig):

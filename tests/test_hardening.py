@@ -207,3 +207,121 @@ def test_internal_error_is_one_line_with_how_to_get_the_traceback(monkeypatch):
     monkeypatch.setenv("SAGAIL_DEBUG", "1")
     with pytest.raises(RuntimeError):
         main(["compare", "x"])
+
+
+# ------------------------------------------------------------------------------------- misleading results
+
+
+def _foreign(path, edit):
+    """A demo file whose /step messages pass through `edit(t, message) -> message` (any JSON value; the
+    string "INF" becomes the literal 1e400, which a JSON reader turns into infinity)."""
+    from test_mcap_io import META, make_episode
+
+    from teleop.mcap_io import STEP_TOPIC, DemoWriter
+
+    ep = make_episode(T=5, joints=False)
+    w = DemoWriter(path, {**META, "length": 5}, obs_dim=61)
+    for t in range(5):
+        msg = {"t": t, "observation": ep.observations[t].tolist(), "achieved_goal": ep.achieved_goals[t].tolist(),
+               "desired_goal": ep.desired_goals[t].tolist(), "action": ep.actions[t].tolist(),
+               "reward": float(ep.rewards[t]), "is_success": bool(ep.successes[t])}  # fmt: skip
+        w._add(STEP_TOPIC, t, json.dumps(edit(t, msg)).replace('"INF"', "1e400"))  # 1e400: inf once read
+        w._steps += 1
+    w.add_final(ep.observations[5], ep.achieved_goals[5], ep.desired_goals[4])
+    w.finish()
+
+
+def _set(msg, **kv):
+    return {**msg, **kv}
+
+
+@pytest.mark.parametrize(
+    ("edit", "why"),
+    [
+        (lambda t, m: _set(m, is_success="false") if t == 2 else m, "step 2: is_success is 'false'"),
+        (lambda t, m: _set(m, is_success=1) if t == 1 else m, "step 1: is_success is 1"),
+        (lambda t, m: _set(m, reward=True) if t == 3 else m, "step 3: reward is True"),
+        (lambda t, m: _set(m, reward="INF") if t == 0 else m, "message is not JSON (number is infinity"),
+        (lambda t, m: _set(m, action=["INF"] * 20) if t == 4 else m, "message is not JSON (number is infinity"),
+        (lambda t, m: _set(m, desired_goal=[0, 0, 0, 2, 0, 0, 0]) if t == 1 else m, "step 1: desired_goal quat"),
+        (lambda t, m: [m] if t == 0 else m, "message 0 is a JSON list"),
+        (lambda t, m: 3 if t == 2 else m, "message 2 is a JSON int"),
+    ],
+)
+def test_a_damaged_step_field_is_named_and_the_folder_still_loads(tmp_path, edit, why):
+    from test_mcap_io import META, make_episode
+
+    from teleop.mcap_io import load_episodes, write_episode
+
+    write_episode(tmp_path / "good.mcap", make_episode(), META)
+    _foreign(tmp_path / "bad.mcap", edit)
+    result = load_episodes(tmp_path)
+    assert [os.path.basename(e.path) for e in result] == ["good.mcap"]
+    (path, reason), *_ = result.errors
+    assert path.endswith("bad.mcap") and why in reason and "\n" not in reason
+    _foreign(tmp_path / "fine.mcap", lambda t, m: m)
+    assert len(load_episodes(tmp_path / "fine.mcap")) == 1  # the crafting itself is sound
+
+
+def test_compare_refuses_one_run_named_twice(run_dir, tmp_path):
+    rc, err = run_cli("compare", run_dir, run_dir, f"{run_dir}/../{run_dir.name}", "--out", tmp_path / "c")
+    assert rc == 2 and "named twice" in one_line(err) and not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize(
+    ("flags", "why"),
+    [(("--keep", 0), "--keep must be >= 1"), (("--hold-steps", 10), "--hold-steps 10 needs episodes longer")],
+)
+def test_record_flags_that_could_keep_nothing_are_refused(tmp_path, flags, why):
+    out = tmp_path / "o"
+    rc, err = run_cli("record", "--source", "synthetic", "--generator", "grasp", "--env", FAKE_ENV, "--out", out,
+                      "--episodes", 1, "--episode-length", 10, *flags)  # fmt: skip
+    assert rc == 2 and why in one_line(err) and not out.exists()
+
+
+# TrainConfig.validate's table, field by field: (field, a value outside its range, one inside it)
+BAD_SETTINGS = [
+    ("seed", -1, 3), ("epochs", 0, 1), ("n_cycles", 0, 1), ("episodes_per_cycle", 0, 1), ("num_envs", 0, 1),
+    ("n_batches", 0, 1), ("batch_size", 0, 1), ("disc_batches", 0, 1), ("disc_batch_size", 1, 2),
+    ("n_test_episodes", 0, 1), ("buffer_size", 0, 1), ("hidden", 0, 1), ("layers", -1, 1), ("gamma", 1.0, 0.0),
+    ("polyak", 1.5, 1.0), ("lr_actor", 0.0, 1e-4), ("lr_critic", -1.0, 1e-4), ("lr_disc", 0.0, 1e-4),
+    ("action_l2", -0.1, 0.0), ("noise_eps", -0.1, 0.0), ("random_eps", 1.1, 1.0), ("replay_k", -1, 0),
+    ("clip_obs", 0.0, 1.0), ("norm_clip", 0.0, 1.0), ("prm_loss_weight", -1.0, 0.0), ("aux_loss_weight", -1.0, 0.0),
+    ("delta_start", 1.5, 1.0), ("delta_end", -0.5, 0.0), ("expert_fraction_start", 2.0, 0.0),
+    ("expert_fraction_end", -1.0, 1.0), ("anneal_epochs", 0, None), ("c_comb", 0.0, None),
+    ("expert_cap_factor", 0, 1), ("expert_cap", 0, None), ("trivial_return", float("nan"), None),
+    ("torch_threads", -1, None), ("hidden", True, 2), ("gamma", "0.9", 0.5), ("layers", 2.5, 2),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("name", "bad", "good"), BAD_SETTINGS)
+def test_train_config_ranges(name, bad, good):
+    from learner.config import RANGES, TrainConfig
+
+    assert name in RANGES
+    with pytest.raises(ValueError, match=rf"^{name}=.*(outside|must be)"):
+        TrainConfig(**{name: bad}).validate()
+    TrainConfig(**{name: good}).validate()
+
+
+def test_every_numeric_setting_has_a_range():
+    import dataclasses
+
+    from learner.config import RANGES, TrainConfig
+
+    defaults = {f.name: getattr(TrainConfig(), f.name) for f in dataclasses.fields(TrainConfig)}
+    numeric = {n for n, v in defaults.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    numeric |= {"anneal_epochs", "c_comb", "expert_cap", "trivial_return", "torch_threads"}  # None by default
+    assert numeric - {"env_workers"} == set(RANGES)  # env_workers: 0 to num_envs, checked beside the table
+    assert {n for n, *_ in BAD_SETTINGS} == set(RANGES)
+
+
+def test_train_cli_bad_settings_are_one_line(tmp_path):
+    for setting in ("gamma=1", "replay_k=-1", "hidden=0", "n_batches=0"):
+        rc, err = run_cli("train", "--algo", "ddpg-her", "--env", ENV, "--preset", "smoke", "--out", tmp_path / "r",
+                          "--set", setting)  # fmt: skip
+        assert rc == 2 and setting.split("=")[0] in one_line(err)
+    rc, err = run_cli("train", "--algo", "ddpg-her", "--env", ENV, "--preset", "smoke", "--out", tmp_path / "r",
+                      "--threads", -1)  # fmt: skip
+    assert rc == 2 and "torch_threads" in one_line(err)
+    assert not (tmp_path / "r").exists()

@@ -92,11 +92,14 @@ def plain_read(path) -> tuple[dict, dict[str, list[dict]], dict[str, object]]:
 def make_episode(T: int = 30, seed: int = 0, joints: bool = True) -> Episode:
     rng = np.random.default_rng(seed)
     goal = rng.normal(size=7)
+    goal[3:] /= np.linalg.norm(goal[3:])  # goals are position + unit quaternion (the reader checks)
     successes = np.zeros(T, dtype=bool)
     successes[10:18] = True
+    achieved = rng.normal(size=(T + 1, 7))
+    achieved[:, 3:] /= np.linalg.norm(achieved[:, 3:], axis=1, keepdims=True)
     return Episode(
         observations=rng.normal(size=(T + 1, 61)),
-        achieved_goals=rng.normal(size=(T + 1, 7)),
+        achieved_goals=achieved,
         desired_goals=np.tile(goal, (T, 1)),
         actions=rng.uniform(-1, 1, size=(T, 20)),
         rewards=successes - 1.0,
