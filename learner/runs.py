@@ -7,6 +7,7 @@ only, so the training loop stays Algorithm 1 and readers need not import it.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 from pathlib import Path
@@ -55,9 +56,37 @@ def _to_torch(obj):
     return obj
 
 
+CHECKSUM_KEY = "sha256"  # of the payload's content (`_digest`), stored inside the checkpoint
+
+
+def _digest(obj, h=None) -> str:
+    """sha256 over a payload's keys, tensor dtypes, shapes and bytes, and scalars: torch's zip format does
+    not check its own bytes, so a few zeroed bytes in a tensor would otherwise load as other weights."""
+    top = h is None
+    h = hashlib.sha256() if top else h
+    if isinstance(obj, torch.Tensor):
+        t = obj.detach().cpu().contiguous()
+        h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    elif isinstance(obj, dict):
+        h.update(f"D{len(obj)}".encode())
+        for k in sorted(obj, key=repr):
+            h.update(repr(k).encode())
+            _digest(obj[k], h)
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"L{len(obj)}".encode())
+        for v in obj:
+            _digest(v, h)
+    else:
+        h.update(f"S{obj!r}".encode())
+    return h.hexdigest() if top else ""
+
+
 def save_state(obj: dict, path: Path) -> None:
+    payload = _to_torch(obj)
+    payload[CHECKSUM_KEY] = _digest(payload)
     with atomic_path(path) as tmp:
-        torch.save(_to_torch(obj), tmp)  # straight to disk: R_B of the paper preset is ~300 MB
+        torch.save(payload, tmp)  # straight to disk: R_B of the paper preset is ~300 MB
 
 
 def _load_state(path: Path, what: str, lead: str = "") -> dict:
@@ -69,6 +98,9 @@ def _load_state(path: Path, what: str, lead: str = "") -> dict:
         raise CheckpointError(f"{lead}{path} is unreadable ({type(exc).__name__}: {why})") from exc
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{lead}{path} is not a {FORMAT} {what}")
+    stored = state.pop(CHECKSUM_KEY, None)  # files from before checksums load unverified
+    if stored is not None and stored != _digest(state):
+        raise CheckpointError(f"{lead}{path} is damaged (its content does not match its sha256)")
     return state
 
 

@@ -325,3 +325,59 @@ def test_train_cli_bad_settings_are_one_line(tmp_path):
                       "--threads", -1)  # fmt: skip
     assert rc == 2 and "torch_threads" in one_line(err)
     assert not (tmp_path / "r").exists()
+
+
+# -------------------------------------------------------------------------------------------- integrity
+
+
+def _zero_tensor_bytes(path, n: int = 8) -> None:
+    """Zero `n` bytes in the middle of the checkpoint's largest tensor (torch stores them uncompressed and
+    does not check them, so the file still loads)."""
+    import struct
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        info = max((i for i in z.infolist() if "/data/" in i.filename), key=lambda i: i.file_size)
+    data = bytearray(path.read_bytes())
+    name_len, extra_len = struct.unpack("<HH", data[info.header_offset + 26 : info.header_offset + 30])
+    start = info.header_offset + 30 + name_len + extra_len + info.file_size // 2
+    data[start : start + n] = bytes(n)
+    path.write_bytes(bytes(data))
+
+
+def test_a_checkpoint_with_zeroed_bytes_does_not_load(run_dir, tmp_path):
+    import shutil
+
+    import torch
+
+    from learner.runs import CheckpointError, build_policy, read_checkpoint
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    read_checkpoint(run)  # intact: verified and loaded
+    _zero_tensor_bytes(run / "checkpoint.pt")
+    torch.load(run / "checkpoint.pt", weights_only=True)  # torch alone takes it
+    with pytest.raises(CheckpointError, match=r"checkpoint.pt is damaged .*sha256"):
+        read_checkpoint(run)
+    snap = next((run / "policies").glob("epoch-*.pt"))
+    _zero_tensor_bytes(snap)
+    with pytest.raises(CheckpointError, match=rf"{snap.name} is damaged"):
+        build_policy(run, epoch=int(snap.stem.split("-")[1]))
+    rc, err = run_cli("evaluate", run, "--episodes", 1, "--epoch", int(snap.stem.split("-")[1]))
+    assert rc == 2 and "is damaged" in one_line(err)
+
+
+def test_a_checkpoint_from_before_checksums_still_loads(run_dir, tmp_path):
+    import shutil
+
+    import torch
+
+    from learner.runs import CHECKSUM_KEY, build_policy
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert CHECKSUM_KEY in state
+    del state[CHECKSUM_KEY]
+    torch.save(state, run / "checkpoint.pt")
+    build_policy(run)
