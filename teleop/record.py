@@ -252,10 +252,11 @@ def _check_config(cfg: RecordConfig) -> Path:
 
 
 def _check_hold(cfg: RecordConfig, env) -> None:
-    """An episode of T steps holds the goal at most T steps, so K >= T would reject every attempt."""
+    """An episode of T steps holds the goal at most T steps: K longer than the episode is a mistyped flag.
+    (K = T is kept valid: a session recorded only for its saved stream, which keeps nothing, uses it.)"""
     length = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None)
-    if length is not None and cfg.hold_steps >= length:
-        raise RecordError(f"--hold-steps {cfg.hold_steps} needs episodes longer than it; they have {length} steps")
+    if length is not None and cfg.hold_steps > length:
+        raise RecordError(f"--hold-steps {cfg.hold_steps} is longer than the episodes ({length} steps)")
 
 
 def _open(cfg: RecordConfig):

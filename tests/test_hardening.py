@@ -270,7 +270,7 @@ def test_compare_refuses_one_run_named_twice(run_dir, tmp_path):
 
 @pytest.mark.parametrize(
     ("flags", "why"),
-    [(("--keep", 0), "--keep must be >= 1"), (("--hold-steps", 10), "--hold-steps 10 needs episodes longer")],
+    [(("--keep", 0), "--keep must be >= 1"), (("--hold-steps", 11), "--hold-steps 11 is longer than the episodes")],
 )
 def test_record_flags_that_could_keep_nothing_are_refused(tmp_path, flags, why):
     out = tmp_path / "o"
