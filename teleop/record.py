@@ -126,15 +126,16 @@ def record(config: RecordConfig) -> RecordResult:
     out = _check_config(cfg)
     source, env = _open(cfg)  # bad input fails here, before anything is created under --out
     try:
+        _check_hold(cfg, env)
         out.mkdir(parents=True, exist_ok=True)
         session = load_session(cfg, out)
+        clear_unfinished(out)
+        run_info = start_run(session, cfg.resume)
+        session.write(out / SESSION_FILE)
     except BaseException:
         source.close()
         env.close()
         raise
-    clear_unfinished(out)
-    run_info = start_run(session, cfg.resume)
-    session.write(out / SESSION_FILE)
 
     period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
     length_default = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None) or 100
@@ -181,11 +182,21 @@ def record(config: RecordConfig) -> RecordResult:
             if cfg.progress:
                 _progress(outcome, session, total, steps_done, time.perf_counter() - t_start)
         status = "stream ended" if session.stream_ended else "complete"
+    except OSError as exc:  # a failed write (disk full, read-only): say so in the session
+        status = "failed"
+        run_info["error"] = f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
+        raise
     finally:
         end_run(session, run_info, status, source, feed)
-        session.write(out / SESSION_FILE)
-        source.close()
-        env.close()
+        try:
+            session.write(out / SESSION_FILE)
+        except OSError:
+            if status in ("complete", "stream ended"):
+                raise
+            # the error already on its way is the one to report; session.json keeps its last good write
+        finally:
+            source.close()
+            env.close()
     return _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
 
 
@@ -223,6 +234,8 @@ def _check_config(cfg: RecordConfig) -> Path:
         raise RecordError(f"--episodes must be >= 0, got {cfg.episodes}")
     if cfg.hold_steps < 0:
         raise RecordError(f"--hold-steps must be >= 0, got {cfg.hold_steps}")
+    if cfg.keep is not None and cfg.keep < 1:
+        raise RecordError(f"--keep must be >= 1, got {cfg.keep}")
     if cfg.hand not in ("right", "left"):
         raise RecordError(f"--hand must be right or left, got {cfg.hand!r}")
     if cfg.episode_length is not None and cfg.episode_length < 1:
@@ -236,6 +249,14 @@ def _check_config(cfg: RecordConfig) -> Path:
     if not cfg.resume and (out / SESSION_FILE).exists():
         load_session(cfg, out)  # refuses before anything is opened
     return out
+
+
+def _check_hold(cfg: RecordConfig, env) -> None:
+    """An episode of T steps holds the goal at most T steps: K longer than the episode is a mistyped flag.
+    (K = T is kept valid: a session recorded only for its saved stream, which keeps nothing, uses it.)"""
+    length = cfg.episode_length or (env.spec.max_episode_steps if env.spec else None)
+    if length is not None and cfg.hold_steps > length:
+        raise RecordError(f"--hold-steps {cfg.hold_steps} is longer than the episodes ({length} steps)")
 
 
 def _open(cfg: RecordConfig):
