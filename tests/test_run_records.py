@@ -1,4 +1,4 @@
-"""docs/results/runs: the shipped run records the tables and figures of docs/results.md section 2 are made from.
+"""docs/results/runs: the shipped run records the tables and figures of docs/results.md (1.1, section 2) are made from.
 
 A record must stay readable by this code (a renamed config field would break every table made from it), agree
 with its own metrics, and group with the other records into the lines the tables name: a record whose config
@@ -21,7 +21,7 @@ RECORDS = sorted(p.parent for p in HERE.rglob("config.json"))
 
 
 def horizon(env_id: str) -> int:
-    return 100 if env_id.startswith("HandManipulate") else 50  # Gymnasium-Robotics' episode lengths
+    return 100 if env_id.startswith(("HandManipulate", "ShadowHand")) else 50  # the hand tasks' 100 steps
 
 
 def test_there_are_records():
@@ -67,6 +67,9 @@ LINES = {
         "goal-sagail (precision=bf16)", "goal-sagail (precision=fp32)",
     },
     "HandManipulateBlockRotateXYZ-v1": {"ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail"},
+    "HandManipulateBlockRotateZ-v1": {"ddpg-her"},  # section 1.1: the learnability check
+    "ShadowHandBlockRotateZ-v0": {"ddpg-her"},
+    "ShadowHandBlockRotateZEarlierPhysics-v0": {"ddpg-her"},
 }  # fmt: skip
 
 
