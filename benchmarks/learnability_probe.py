@@ -27,6 +27,9 @@ import numpy as np
 from shadowhand_env.physics import PhysicsConfig
 from shadowhand_env.rotations import angle_between, rotate
 
+# The physics DDPG+HER did not learn the Z task with (servo 25/s, 10 x 4 ms): the comparison's other side.
+EARLIER_PHYSICS = PhysicsConfig(servo_rate=25.0, substeps=10, timestep=0.004)
+
 
 def make(env_id: str, **kwargs):
     if env_id.startswith("ShadowHand"):

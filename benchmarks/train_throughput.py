@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 
 import gymnasium as gym
+from learnability_probe import EARLIER_PHYSICS  # beside this script
 
 from learner.config import make_config
 from learner.runs import read_metrics
@@ -24,7 +25,7 @@ from shadowhand_env.physics import PhysicsConfig
 
 PHYSICS = {
     "default (4 x 10 ms, servo 10/s)": PhysicsConfig(),
-    "earlier (10 x 4 ms, servo 25/s)": PhysicsConfig(substeps=10, timestep=0.004, servo_rate=25.0),
+    "earlier (10 x 4 ms, servo 25/s)": EARLIER_PHYSICS,
 }
 PHASES = ("time_collect_s", "time_policy_s", "time_eval_s")
 

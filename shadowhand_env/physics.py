@@ -140,7 +140,7 @@ class HandPhysics:
             self.floor = pb.createMultiBody(0, plane, basePosition=[0, 0, c.floor_height],
                                             physicsClientId=self.client)  # fmt: skip
             # The floor only catches the block: the hand never reaches it, and its ~25 links against an
-            # infinite plane were broadphase pairs every substep (trajectories are bit-identical without).
+            # infinite plane would be broadphase pairs every substep (trajectories are bit-identical without).
             pb.setCollisionFilterGroupMask(self.floor, -1, 2, 2, physicsClientId=self.client)
             pb.setCollisionFilterGroupMask(self.block, -1, 3, 3, physicsClientId=self.client)
 

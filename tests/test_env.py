@@ -157,16 +157,12 @@ def test_joint_tracking_across_the_range_without_the_block():
     ph.close()
 
 
-EARLIER_PHYSICS = PhysicsConfig(servo_rate=25.0, substeps=10, timestep=0.004)
-
-
-@pytest.mark.parametrize(
-    ("cfg", "learnable"), [(PhysicsConfig(), True), (EARLIER_PHYSICS, False)], ids=["default", "stiff"]
-)
-def test_exploration_keeps_the_block_on_the_hand_and_flat(learnability_probe, cfg, learnable):
+@pytest.mark.parametrize("learnable", [True, False], ids=["default", "stiff"])
+def test_exploration_keeps_the_block_on_the_hand_and_flat(learnability_probe, learnable):
     """What made DDPG+HER learn the Z task (docs/results.md): under DDPG's initial exploration (actions
     around the range centres) the MuJoCo hand keeps the block on the hand and within ~25 deg of flat. A
     servo much stiffer than MuJoCo's (25/s: the earlier setting) shakes it off and tumbles it."""
+    cfg = PhysicsConfig() if learnable else learnability_probe.EARLIER_PHYSICS
     r = learnability_probe.probe("ShadowHandBlockRotateZ-v0", "ddpg", 12, physics=cfg)
     calm = r["on_palm_end"] == 1.0 and r["tilt_deg"] < 40.0
     assert calm == learnable, r
