@@ -44,6 +44,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode-length", type=int, default=None, metavar="T", help="control steps an episode")
     p.add_argument("--resume", action="store_true", help="continue the session in --out")
     p.add_argument("--keep", type=int, default=None, metavar="N", help="stop once N episodes are kept")
+    live = p.add_argument_group("the operator's side (live sources; any source with --controls)")
+    live.add_argument(
+        "--display",
+        metavar="MODE",
+        default=None,
+        help="live view: spawn (a local rerun viewer), serve (rerun's web viewer; prints the URL), rrd:PATH "
+        "(the same into a .rrd file), none (default: spawn for leap-live with a screen, else serve; none for "
+        "file and synthetic sources)",
+    )
+    live.add_argument(
+        "--controls",
+        metavar="PATH",
+        help="operator commands one word a line from a file or FIFO: next, redo, pause, resume, quit "
+        "(the terminal's keys do the same: n/-> next, r/<- redo, space pause/resume, q/Esc quit)",
+    )
+    live.add_argument(
+        "--reset-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="countdown between attempts, showing the new goal (default 2 for live sources, else 0)",
+    )
+    live.add_argument(
+        "--stall-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="end the session (exit 2) when a live stream's timestamps do not advance for S s (default 5)",
+    )
     p.add_argument(
         "--option",
         action="append",
@@ -112,7 +141,11 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
         kwargs["options"] = options
     elif options:
         raise UserError(f"source {name!r} takes no --option")
-    if "duration_s" in fields and episodes is not None:
+    if "stall_s" in fields and getattr(args, "stall_s", None) is not None:
+        kwargs["stall_s"] = args.stall_s
+    elif getattr(args, "stall_s", None) is not None:
+        raise UserError(f"source {name!r} is not live: --stall-s does not apply")
+    if "duration_s" in fields and episodes is not None and not source_class(name).realtime:
         from teleop.timing import CONTROL_PERIOD_S
 
         kwargs["duration_s"] = episodes * (args.episode_length or DEFAULT_EPISODE_STEPS) * CONTROL_PERIOD_S
@@ -127,6 +160,15 @@ def run(args: argparse.Namespace) -> int:
     if episodes is None and args.input is None:
         episodes = 10  # generators and live sources are not a finite file
     kwargs = source_kwargs(args.source, args, episodes)
+    from teleop.sources.base import source_class
+    from teleop.view import Display, default_display
+
+    realtime = source_class(args.source).realtime
+    display = args.display if args.display is not None else default_display(realtime)
+    Display.parse(display)  # a bad MODE fails before anything is opened
+    if args.reset_s is not None and args.reset_s < 0:
+        raise UserError(f"--reset-s must be >= 0, got {args.reset_s}")
+    steered = realtime or display != "none" or args.controls is not None
     cfg = RecordConfig(
         source=args.source,
         out_dir=args.out,
@@ -139,6 +181,10 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         episode_length=args.episode_length,
         keep=args.keep,
+        display=display,
+        controls=args.controls,
+        keyboard=steered and sys.stdin is not None and sys.stdin.isatty(),
+        reset_s=args.reset_s,
     )
     result = record(cfg)
     rate = result.steps_per_second

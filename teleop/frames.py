@@ -45,6 +45,7 @@ class HandFrame:
     hands: tuple[Hand, ...]
     frame_id: int = 0
     raw: dict | None = field(default=None, compare=False, repr=False)
+    tracked: bool = field(default=True, compare=False, repr=False)  # False: the hand is a held earlier pose
 
     def hand(self, side: str) -> Hand | None:
         for h in self.hands:

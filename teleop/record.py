@@ -37,8 +37,10 @@ from teleop.errors import RecordError
 from teleop.export import export_joint_stream
 from teleop.feed import TickFeed, make_retargeter
 from teleop.hold import hold_stats
+from teleop.live import AttemptInfo, LiveLoop, Terminal
 from teleop.mcap_io import project_version, write_episode
 from teleop.record_config import RecordConfig, input_file, load_sources, source_file
+from teleop.rollout import Rollout, RolloutBuilder, StreamEnded
 from teleop.session import (
     SESSION_FILE,
     Attempt,
@@ -47,12 +49,15 @@ from teleop.session import (
     clear_unfinished,
     end_run,
     episode_filename,
+    goals_done,
     load_session,
     next_number,
     start_run,
 )
 from teleop.sources.base import SourceError, make_source
 from teleop.timing import CONTROL_PERIOD_S, CONTROL_RATE_HZ
+
+DEFAULT_LIVE_RESET_S = 2.0  # the countdown between attempts of a live source (--reset-s)
 
 
 @dataclass
@@ -66,6 +71,7 @@ class RecordResult:
     stream_ended: bool
     session: dict[str, Any]  # session.json as written (`teleop.session.Session.to_dict`)
     steps_per_second: float  # control steps recorded per wall-clock second in this run (MCAP writes included)
+    live: dict | None = None  # a steered run: frame arrival -> step logged, p50/p99/max ms (`LiveLoop.latency`)
 
 
 def episode_seed(run_seed: int, attempt: int) -> int:
@@ -150,25 +156,60 @@ def record(config: RecordConfig) -> RecordResult:
     number = next_number(out)
     steps_done, t_start = 0, time.perf_counter()
     status = "interrupted"
+    live = _open_live(cfg, source, env) if _steered(cfg, source) else None
+    say = live.say if live is not None else _stderr
+    stop_error: RecordError | None = None
+    ended_as = None  # quit, device disconnected, stream stalled
     try:
         attempt = session.attempted
-        if plan is None and attempt > 0 and not source.closed_loop:
+        if plan is None and attempt > 0 and not source.closed_loop and not source.realtime:
             _skip_ticks(feed, attempt * length_default)  # resume an open-loop stream where it was cut
         while total is None or attempt < total:
             if cfg.keep is not None and session.kept >= cfg.keep:
                 break
-            ep_plan, seed, length, stream_episode = _attempt_plan(cfg, plan, attempt, length_default)
+            goal = goals_done(session)  # = attempt, unless the operator redid goals
+            ep_plan, seed, length, stream_episode = _attempt_plan(cfg, plan, attempt, goal, length_default)
             obs, initial_quat, goal_quat = _reset(env, seed, ep_plan)
             if not feed.begin_episode(obs, stream_episode):
                 session.stream_ended = True
                 break
-            run = _run_episode(env, feed, obs, length)
-            if isinstance(run, StreamEnded):  # incomplete, not attempted
+            action = "none"
+            if live is None:
+                run = _run_episode(env, feed, obs, length)
+            else:
+                info = AttemptInfo(attempt, total, session.kept, session.attempted, np.asarray(goal_quat),
+                                   _goal_angle(env, obs))  # fmt: skip
+                run, action = live.attempt(feed, obs, length, info)
+            if isinstance(run, StreamEnded):
+                lost = _lost_device(source)
+                if lost is None:  # the stream ran out: incomplete, not attempted
+                    session.stream_ended = True
+                    session.incomplete_steps_at_end = run.steps
+                    break
+                outcome = Attempt(attempt=attempt, seed=seed, length=run.steps, kept=False, reason=lost,
+                                  source_episode=stream_episode)  # fmt: skip
+                attempt += 1
+                account(session, run_info, outcome, source, feed)
+                session.write(out / SESSION_FILE)
                 session.stream_ended = True
-                session.incomplete_steps_at_end = run.steps
+                ended_as = lost
+                if lost == "stream stalled":
+                    stop_error = RecordError(
+                        f"{cfg.source}: stream stalled (frame timestamps did not advance for "
+                        f"{getattr(source, 'stall_s', '?')} s); the session is saved, --resume continues it"
+                    )
+                else:
+                    say(f"record: {lost}; the session is saved, --resume continues it")
                 break
             steps_done += len(run.episode)
             outcome = _judge(run.episode, attempt, seed, stream_episode, cfg.hold_steps, env)
+            outcome.operator_action = action
+            if action in ("redo", "quit"):  # discarded, not judged; a redone goal comes back next
+                outcome.kept, outcome.reason = False, action
+            elif outcome.kept and live is not None and live.wait_for_hand and live.tracked_steps <= cfg.hold_steps:
+                outcome.kept = False
+                outcome.reason = f"no usable hand frames (the hand was tracked in {live.tracked_steps} of " \
+                                 f"{outcome.length} steps)"  # fmt: skip
             if outcome.kept:
                 name = episode_filename(number)
                 metadata = _metadata(cfg, outcome, Path(name).stem, initial_quat, goal_quat)
@@ -179,9 +220,14 @@ def record(config: RecordConfig) -> RecordResult:
             attempt += 1
             account(session, run_info, outcome, source, feed)
             session.write(out / SESSION_FILE)
+            if live is not None:
+                live.verdict = "kept" if outcome.kept else f"rejected: {outcome.reason}"
             if cfg.progress:
-                _progress(outcome, session, total, steps_done, time.perf_counter() - t_start)
-        status = "stream ended" if session.stream_ended else "complete"
+                _progress(outcome, session, total, steps_done, time.perf_counter() - t_start, say)
+            if action == "quit":
+                ended_as = "quit"
+                break
+        status = ended_as or ("stream ended" if session.stream_ended else "complete")
     except OSError as exc:  # a failed write (disk full, read-only): say so in the session
         status = "failed"
         run_info["error"] = f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
@@ -195,17 +241,26 @@ def record(config: RecordConfig) -> RecordResult:
                 raise
             # the error already on its way is the one to report; session.json keeps its last good write
         finally:
-            source.close()
-            env.close()
-    return _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
+            try:
+                if live is not None:
+                    live.close()
+            finally:
+                source.close()
+                env.close()
+    if stop_error is not None:
+        raise stop_error
+    result = _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
+    result.live = live.latency() if live is not None else None
+    return result
 
 
-def _attempt_plan(cfg: RecordConfig, plan: list[dict] | None, attempt: int, length_default: int):
+def _attempt_plan(cfg: RecordConfig, plan: list[dict] | None, attempt: int, goal: int, length_default: int):
     """(the stream's plan for attempt k or None, its reset seed, its length, its stream episode id): a stream
-    that carries its own episodes gives them; else seeded from the run seed, `length_default` steps."""
+    that carries its own episodes gives them (it cannot rewind: a redo there moves on); else seeded from the
+    run seed by goal index (a redone goal keeps its seed), `length_default` steps."""
     ep_plan = plan[attempt] if plan is not None else None
     no_seed = ep_plan is None or ep_plan.get("seed") is None
-    seed = episode_seed(cfg.seed, attempt) if no_seed else int(ep_plan["seed"])
+    seed = episode_seed(cfg.seed, goal if plan is None else attempt) if no_seed else int(ep_plan["seed"])
     length = int((ep_plan or {}).get("length") or length_default)
     stream_episode = None if ep_plan is None else int(ep_plan.get("episode", attempt))
     return ep_plan, seed, length, stream_episode
@@ -335,51 +390,18 @@ def _goal_distance(env, ep: Episode) -> float | None:
     return float(spec.distance(ep.achieved_goals[0], ep.desired_goals[0]))
 
 
-@dataclass(frozen=True)
-class Rollout:
-    """An episode as it ran: its arrays (with the joint targets), the raw source frame behind each step
-    ({"frame", "timestamp_us"}, or None), and the desired goal that goes with the final observation."""
-
-    episode: Episode
-    source_frames: list[dict | None]
-    final_desired_goal: np.ndarray
-
-
-@dataclass(frozen=True)
-class StreamEnded:
-    """The stream ended inside an episode after `steps` steps: the episode is incomplete and dropped."""
-
-    steps: int
-
-
 def _run_episode(env, feed: TickFeed, obs, length: int) -> Rollout | StreamEnded:
     """Step the env for up to `length` ticks."""
-    rows: dict[str, list] = {k: [] for k in ("observations", "achieved_goals", "desired_goals", "actions")}
-    rows.update({"rewards": [], "successes": [], "joint_targets": []})
-    frames: list[dict | None] = []
-    rows["observations"].append(obs["observation"])
-    rows["achieved_goals"].append(obs["achieved_goal"])
+    built = RolloutBuilder(obs)
     for _ in range(length):
         due = feed.next(obs)
         if due is None:
-            return StreamEnded(len(rows["actions"]))
+            return StreamEnded(built.steps)
         frame, q = due
-        action = joints_to_action(q)
-        rows["desired_goals"].append(obs["desired_goal"])
-        obs, reward, terminated, truncated, info = env.step(action)
-        rows["actions"].append(action)
-        rows["joint_targets"].append(q)
-        rows["rewards"].append(float(reward))
-        rows["successes"].append(bool(info.get("is_success", False)))
-        raw = getattr(frame, "raw", None)
-        frames.append({"frame": raw, "timestamp_us": int(frame.timestamp_us)} if raw is not None else None)
-        rows["observations"].append(obs["observation"])
-        rows["achieved_goals"].append(obs["achieved_goal"])
-        if terminated or truncated:
+        obs, done, _ = built.step(env, obs, frame, q, joints_to_action(q))
+        if done:
             break
-    arrays = {k: np.asarray(v, dtype=np.float64) for k, v in rows.items() if k != "successes"}
-    episode = Episode(**arrays, successes=np.asarray(rows["successes"], dtype=bool))
-    return Rollout(episode, frames, np.asarray(obs["desired_goal"], dtype=np.float64))
+    return built.rollout(obs)
 
 
 def _write(path: Path, metadata: dict, rollout: Rollout, period_ns: int) -> None:
@@ -387,15 +409,60 @@ def _write(path: Path, metadata: dict, rollout: Rollout, period_ns: int) -> None
                   final_desired_goal=rollout.final_desired_goal)  # fmt: skip
 
 
-def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float) -> None:
+def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float, say) -> None:
     verdict = f"kept -> {o.file}" if o.kept else f"rejected ({o.reason})"
     rate = steps / elapsed if elapsed > 0 else 0.0
-    print(
+    say(
         f"record: episode {o.attempt + 1}/{total or '?'} {verdict}; kept {session.kept}, "
-        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)",
-        file=sys.stderr,
-        flush=True,
+        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)"
     )
+
+
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def _steered(cfg: RecordConfig, source) -> bool:
+    """Whether the operator's loop runs the attempts: a live source, a view, controls or a reset period.
+    Otherwise the plain loop does, and the files are what an unsteered recording always wrote."""
+    return bool(source.realtime or cfg.display != "none" or cfg.controls or cfg.keyboard or (cfg.reset_s or 0) > 0)
+
+
+def _open_live(cfg: RecordConfig, source, env) -> LiveLoop:
+    from teleop.controls import Controls
+    from teleop.view import Display, open_live_view
+
+    terminal = Terminal()
+    display = Display.parse(cfg.display)
+    reset_s = cfg.reset_s if cfg.reset_s is not None else (DEFAULT_LIVE_RESET_S if source.realtime else 0.0)
+    controls = Controls(cfg.controls, tty=cfg.keyboard) if (cfg.controls or cfg.keyboard) else None
+    try:
+        view = open_live_view(display, announce=terminal.event)
+    except BaseException:
+        if controls is not None:
+            controls.close()
+        raise
+    if controls is not None and controls.keyboard:
+        terminal.event("record: keys: n/-> next, r/<- redo, space pause/resume, q/Esc quit")
+    return LiveLoop(source, env, hold_steps=cfg.hold_steps, reset_s=reset_s, wait_for_hand=source.realtime,
+                    view=view, controls=controls, terminal=terminal)  # fmt: skip
+
+
+def _lost_device(source) -> str | None:
+    """Why a live stream ended inside an attempt, as the attempt's reason (None: it simply ran out)."""
+    if not source.realtime:
+        return None
+    why = source.stats.get("end_reason")
+    if why == "stalled":
+        return "stream stalled"
+    if why in ("closed", "timeout"):
+        return "device disconnected"
+    return None
+
+
+def _goal_angle(env, obs) -> float | None:
+    spec = getattr(env.unwrapped, "goal_spec", None)
+    return None if spec is None else float(spec.distance(obs["achieved_goal"], obs["desired_goal"]))
 
 
 __all__ = [

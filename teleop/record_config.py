@@ -16,6 +16,9 @@ DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"
 # Source kwargs that only set how long a generated stream runs (the CLI sizes them to --episodes): they
 # change no frame of it, so they are not recording settings and a resume may extend them.
 STREAM_LENGTH = ("duration_s", "frames")
+# Source kwargs that only say where a copy of the stream goes or when a live stream counts as dead: not
+# recording settings either (a resumed live session saves to a new file).
+RUN_ONLY = ("save", "stall_s", "max_message_bytes")
 
 
 @dataclass
@@ -36,13 +39,20 @@ class RecordConfig:
     created: str | None = None  # the files' `created` stamp; None = now (set it for byte-equal files)
     progress: bool = True  # a line per episode on stderr
     keep: int | None = None  # stop once the session has kept this many (None: run all attempts)
+    # The operator's side (`teleop.live`), run-control options too:
+    display: str = "none"  # the live view: none, spawn, serve, rrd:PATH
+    controls: str | None = None  # a file or FIFO of commands (next, redo, pause, resume, quit)
+    keyboard: bool = False  # the terminal's keys (when stdin is a TTY)
+    reset_s: float | None = None  # the countdown between attempts; None: 2 s for a live source, else 0
 
     def recording_settings(self) -> dict[str, Any]:
         """What determines the episodes' content (stored in every file, checked on resume); the
         run-control options (episode count, resume, output dir, progress, created) are not in it."""
         return {
             "source": self.source,
-            "source_kwargs": {k: _jsonable(v) for k, v in sorted(self.source_kwargs.items()) if k not in STREAM_LENGTH},
+            "source_kwargs": {
+                k: _jsonable(v) for k, v in sorted(self.source_kwargs.items()) if k not in STREAM_LENGTH + RUN_ONLY
+            },
             "env_id": self.env_id,
             "env_kwargs": {k: _jsonable(v) for k, v in sorted(self.env_kwargs.items())},
             "seed": int(self.seed),

@@ -26,11 +26,18 @@ EPISODE_GLOB = "episode_*.mcap"
 
 # The keys an attempt's entry holds, in file order, by who wrote it: the recorder; the recorder adopting
 # a file on resume (from the file's metadata, which has no goal distance); `sagail evaluate --record`.
-RECORDED_KEYS = ("attempt", "seed", "length", "kept", "reason", "file", "success_steps", "max_hold_steps",
-                 "first_success_step", "episode_return", "source_episode", "goal_distance")  # fmt: skip
-ADOPTED_KEYS = (*RECORDED_KEYS[:-1], "adopted_on_resume")
-EVALUATED_KEYS = ("attempt", "seed", "length", "kept", "reason", "file", "success_steps", "episode_return",
-                  "goal_distance")  # fmt: skip
+RECORDED_KEYS = ("attempt", "seed", "length", "kept", "reason", "operator_action", "file", "success_steps",
+                 "max_hold_steps", "first_success_step", "episode_return", "source_episode",
+                 "goal_distance")  # fmt: skip
+ADOPTED_KEYS = tuple(k for k in RECORDED_KEYS if k != "goal_distance") + ("adopted_on_resume",)
+EVALUATED_KEYS = ("attempt", "seed", "length", "kept", "reason", "operator_action", "file", "success_steps",
+                  "episode_return", "goal_distance")  # fmt: skip
+# What the operator did to end an attempt (`teleop.controls`): nothing (it ran its length or the stream
+# ended it), next, redo, quit.
+OPERATOR_ACTIONS = ("none", "next", "redo", "quit")
+# Attempts whose goal is tried again by the next attempt (also after a resume): redone by the operator,
+# or cut short by the session ending (quit, a device lost or stalled) before they could be judged.
+RETRY_REASONS = frozenset({"redo", "quit", "device disconnected", "stream stalled"})
 
 
 @dataclass
@@ -49,6 +56,7 @@ class Attempt:
     episode_return: float | None = None
     source_episode: int | None = None
     goal_distance: float | None = None  # d(g_init, g_d), rad or m: for the kept rate per distance bin
+    operator_action: str = "none"  # OPERATOR_ACTIONS
     adopted_on_resume: bool = False
     keys: tuple[str, ...] = field(default=RECORDED_KEYS, compare=False, repr=False)
 
@@ -224,6 +232,12 @@ def _reconcile(session: Session, out: Path, existing: list[Path]) -> None:
         )  # fmt: skip
         session.kept += 1
         session.attempted = max(session.attempted, attempt + 1)
+
+
+def goals_done(session: Session) -> int:
+    """The goal index of the next attempt: the attempts so far, less those whose goal is tried again
+    (`RETRY_REASONS`). Equal to the attempt count in a session nobody steered, so seeds are unchanged."""
+    return session.attempted - sum(1 for a in session.episodes if not a.kept and a.reason in RETRY_REASONS)
 
 
 def next_number(out: Path) -> int:

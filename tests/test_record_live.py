@@ -18,7 +18,8 @@ def test_live_session_is_saved_and_records_again_identically(tmp_path):
     live, again = tmp_path / "live", tmp_path / "again"
     common = ["--episodes", "1", "--episode-length", "5", "--seed", "3", "--hand", "right"]
     with leap_server(lines, speed=10.0) as url:
-        assert main(["record", "--source", "leap-live", "--url", url, "--out", str(live), *common]) == 0
+        steer = ["--display", "none", "--reset-s", "0"]  # no view, no countdown: the stream from its first frame
+        assert main(["record", "--source", "leap-live", "--url", url, "--out", str(live), *common, *steer]) == 0
     saved = live / "leap-stream.jsonl"
     assert saved.exists()
     assert main(["record", "--source", "leap-replay", "--input", str(saved), "--out", str(again), *common]) == 0

@@ -17,7 +17,8 @@ def check_side(hand: str) -> str:
 class HandHold:
     """Puts the chosen hand first in every frame; where a frame lacks it (out of view, or dropped for NaN
     positions) the last seen pose is held with the new timestamp and the frame counted, never a crash.
-    Frames before the hand was ever seen pass through without it (the retargeter then holds neutral)."""
+    Frames before the hand was ever seen pass through without it (the retargeter then holds neutral).
+    `tracked` on the frame returned says whether the hand was really in it."""
 
     def __init__(self, side: str):
         self.side = check_side(side)
@@ -26,12 +27,13 @@ class HandHold:
 
     def __call__(self, frame: HandFrame) -> HandFrame:
         h = frame.hand(self.side)
+        seen = h is not None
         others = tuple(x for x in frame.hands if x.side != self.side)
         if h is None:
             self.missing += 1
             if self.last is None:
-                return frame
+                return HandFrame(frame.timestamp_us, frame.hands, frame.frame_id, frame.raw, tracked=False)
             h = self.last
         else:
             self.last = h
-        return HandFrame(frame.timestamp_us, (h,) + others, frame.frame_id, frame.raw)
+        return HandFrame(frame.timestamp_us, (h,) + others, frame.frame_id, frame.raw, tracked=seen)
