@@ -206,7 +206,7 @@ def record(config: RecordConfig) -> RecordResult:
             outcome.operator_action = action
             if action in ("redo", "quit"):  # discarded, not judged; a redone goal comes back next
                 outcome.kept, outcome.reason = False, action
-            elif outcome.kept and live is not None and live.wait_for_hand and live.tracked_steps <= cfg.hold_steps:
+            elif live is not None and live.wait_for_hand and live.tracked_steps <= cfg.hold_steps:
                 outcome.kept = False
                 outcome.reason = f"no usable hand frames (the hand was tracked in {live.tracked_steps} of " \
                                  f"{outcome.length} steps)"  # fmt: skip

@@ -16,9 +16,9 @@ DEFAULT_ENV = "ShadowHandBlockRotateZ-v0"
 # Source kwargs that only set how long a generated stream runs (the CLI sizes them to --episodes): they
 # change no frame of it, so they are not recording settings and a resume may extend them.
 STREAM_LENGTH = ("duration_s", "frames")
-# Source kwargs that only say where a copy of the stream goes or when a live stream counts as dead: not
-# recording settings either (a resumed live session saves to a new file).
-RUN_ONLY = ("save", "stall_s", "max_message_bytes")
+# Source kwargs that only say where a live stream comes from, where its copy goes or when it counts as
+# dead: not recording settings either (a resumed live session saves to a new file, maybe from a new port).
+RUN_ONLY = ("url", "save", "stall_s", "max_message_bytes")
 
 
 @dataclass

@@ -26,15 +26,27 @@ needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/data/le
 
 # --------------------------------------------------------------------------- loopback Leap service
 @contextmanager
-def leap_server(lines: list[str], speed: float = 1.0, header=None):
+def leap_server(lines: list[str], speed: float = 1.0, header=None, interval_s: float | None = None):
     """A Leap service on 127.0.0.1 (a free port): sends the protocol header, then `lines` paced by their
-    timestamps / speed, then closes. Bounded: the handler ends when the lines do."""
+    timestamps / speed (or one every `interval_s`), then closes. Bounded: the handler ends when the lines do."""
     from websockets.sync.server import serve
 
     def handler(ws):
+        from websockets.exceptions import ConnectionClosed
+
+        try:
+            serve_lines(ws)
+        except ConnectionClosed:  # the client left first (a session that quit)
+            pass
+
+    def serve_lines(ws):
         ws.send(json.dumps({"version": 6}) if header is None else header)
         t_prev = None
         for line in lines:
+            if interval_s is not None:
+                time.sleep(interval_s)
+                ws.send(line)
+                continue
             t = json.loads(line).get("timestamp")
             if t_prev is not None and t is not None and speed:
                 time.sleep(max(0.0, (t - t_prev) / 1e6 / speed))

@@ -116,8 +116,13 @@ class LeapLive(Source):
             self._ws.close()
             got = msg.get("version") if isinstance(msg, dict) else msg
             raise SourceError(f"{self.url}: Leap protocol version {got!r}, need {leap.PROTOCOL_VERSION}")
-        for req in ({"background": True}, {"focused": True}, {"enableGestures": False}):
-            self._ws.send(json.dumps(req))
+        from websockets.exceptions import ConnectionClosed
+
+        try:
+            for req in ({"background": True}, {"focused": True}, {"enableGestures": False}):
+                self._ws.send(json.dumps(req))
+        except ConnectionClosed:  # a service that already said all it had: the reader drains it
+            pass
         if self.save is not None:
             self.save.parent.mkdir(parents=True, exist_ok=True)
             self._partial = partial_path(self.save)
