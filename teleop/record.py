@@ -130,7 +130,7 @@ def record(config: RecordConfig) -> RecordResult:
     """Record `config.episodes` attempted episodes (in total over the session) into `config.out_dir`."""
     cfg = config
     out = _check_config(cfg)
-    source, env = _open(cfg)  # bad input fails here, before anything is created under --out
+    source, env, live = _open(cfg)  # bad input fails here, before anything is created under --out
     try:
         _check_hold(cfg, env)
         out.mkdir(parents=True, exist_ok=True)
@@ -139,6 +139,8 @@ def record(config: RecordConfig) -> RecordResult:
         run_info = start_run(session, cfg.resume)
         session.write(out / SESSION_FILE)
     except BaseException:
+        if live is not None:
+            live.close(keep_view=False)
         source.close()
         env.close()
         raise
@@ -156,7 +158,6 @@ def record(config: RecordConfig) -> RecordResult:
     number = next_number(out)
     steps_done, t_start = 0, time.perf_counter()
     status = "interrupted"
-    live = _open_live(cfg, source, env) if _steered(cfg, source) else None
     say = live.say if live is not None else _stderr
     stop_error: RecordError | None = None
     ended_as = None  # quit, device disconnected, stream stalled
@@ -315,16 +316,28 @@ def _check_hold(cfg: RecordConfig, env) -> None:
 
 
 def _open(cfg: RecordConfig):
-    """The source (opened: a file source parses its file here) and the env."""
+    """The source (opened: a file source parses its file here), the env and, for a steered session, the
+    operator's loop. A live source connects last, once everything slow (the env, a viewer) is up, so its
+    first frames are not a backlog the session starts behind."""
     load_sources()
     source = make_source(cfg.source, **cfg.source_kwargs)  # SourceError: unknown name, bad kwargs
-    source.open()
+    env = live = None
     try:
+        if not source.realtime:
+            source.open()
         env = _make_env(cfg)
+        if _steered(cfg, source):
+            live = _open_live(cfg, source, env)
+        if source.realtime:
+            source.open()
     except BaseException:
+        if live is not None:
+            live.close(keep_view=False)
+        if env is not None:
+            env.close()
         source.close()
         raise
-    return source, env
+    return source, env, live
 
 
 def _judge(ep: Episode, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None) -> Attempt:

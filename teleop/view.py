@@ -27,8 +27,8 @@ Entities of a stored episode, under /<episode_id>:
   camera                   EncodedImage (JPEG) per step, with --camera
   info                     TextDocument: the episode's metadata
 The live view (`LiveView`), under /live, on the session's own `step` and `time` timelines: hand/capsules,
-hand/boxes (world), block, target, leap/points, leap/bones, series/* and `status` (a TextLog row every
-control step, the reset and pause ticks included).
+hand/boxes (world), block, target, leap/points, leap/bones, series/{goal,hold,counts,stream} and `status`
+(a TextLog row every control step, the reset and pause ticks included).
 """
 
 from __future__ import annotations
@@ -225,38 +225,99 @@ def _static_geometry(rec, root: str) -> None:
             )
 
 
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)  # fmt: skip
+
+
+def _qrot(q, v):
+    w, ux, uy, uz = q
+    tx, ty, tz = 2.0 * (uy * v[2] - uz * v[1]), 2.0 * (uz * v[0] - ux * v[2]), 2.0 * (ux * v[1] - uy * v[0])
+    return (
+        v[0] + w * tx + (uy * tz - uz * ty),
+        v[1] + w * ty + (uz * tx - ux * tz),
+        v[2] + w * tz + (ux * ty - uy * tx),
+    )
+
+
+@lru_cache(maxsize=1)
+def _fk_table():
+    """Per body (name, parent, pos, quat, unit axis, joint index) as Python floats: one configuration's FK
+    in plain arithmetic costs ~0.2 ms where the batched numpy one pays ~0.3 ms of call overhead a body."""
+    rows = []
+    for b in BODIES:
+        axis = None
+        if b.joint is not None:
+            ax = np.asarray(b.axis, float)
+            axis = tuple(float(x) for x in ax / np.linalg.norm(ax))
+        rows.append((b.name, b.parent, tuple(map(float, b.pos)), tuple(map(float, b.quat)), axis,
+                     J.JOINT_INDEX[b.joint] if b.joint is not None else None))  # fmt: skip
+    base = tuple(float(x) for x in from_euler(np.asarray(MOUNT_EULER)))
+    return tuple(rows), tuple(map(float, MOUNT_POSITION)), base
+
+
+def pose_one(q) -> dict[str, tuple[tuple, tuple]]:
+    """`forward_kinematics` for one configuration q (24,): {link: (pos, quat w,x,y,z)} as tuples (the live
+    view's per-step FK; a test holds it to the batched one)."""
+    import math
+
+    rows, base_p, base_q = _fk_table()
+    q = [float(x) for x in q]
+    out: dict[str, tuple[tuple, tuple]] = {}
+    for name, parent, pos, quat, axis, j in rows:
+        if parent is None:
+            out[name] = (base_p, base_q)
+            continue
+        pp, pq = out[parent]
+        r = _qrot(pq, pos)
+        p = (pp[0] + r[0], pp[1] + r[1], pp[2] + r[2])
+        o = _qmul(pq, quat)
+        if axis is not None:
+            h = 0.5 * q[j]
+            sh = math.sin(h)
+            o = _qmul(o, (math.cos(h), sh * axis[0], sh * axis[1], sh * axis[2]))
+        n = math.sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2] + o[3] * o[3])
+        out[name] = (p, (o[0] / n, o[1] / n, o[2] / n, o[3] / n))
+    return out
+
+
+@lru_cache(maxsize=1)
+def _primitive_index():
+    """Which link each capsule and box belongs to, and their local poses stacked (for one batched compose)."""
+    shapes = link_shapes()
+    cap_links = [sh.link for sh in shapes for _ in range(len(sh.capsule_radii))]
+    box_links = [sh.link for sh in shapes for _ in range(len(sh.box_half_sizes))]
+    cat = lambda name, width: np.concatenate([getattr(sh, name).reshape(-1, width) for sh in shapes])  # noqa: E731
+    return {
+        "cap_links": cap_links,
+        "box_links": box_links,
+        "capsule_starts": cat("capsule_starts", 3),
+        "capsule_quats": cat("capsule_quats", 4),
+        "capsule_lengths": np.concatenate([sh.capsule_lengths for sh in shapes]),
+        "capsule_radii": np.concatenate([sh.capsule_radii for sh in shapes]),
+        "capsule_colors": [sh.color for sh in shapes for _ in range(len(sh.capsule_radii))],
+        "box_centers": cat("box_centers", 3),
+        "box_quats": cat("box_quats", 4),
+        "box_half_sizes": cat("box_half_sizes", 3),
+        "box_colors": [sh.color for sh in shapes for _ in range(len(sh.box_half_sizes))],
+    }
+
+
 def world_primitives(q: np.ndarray) -> dict[str, np.ndarray]:
     """The hand at one joint configuration q (24,) as world-frame primitives: capsule starts, quaternions
     (w,x,y,z), lengths, radii, colours; box centres, quaternions, half sizes, colours (the live view)."""
-    fk = forward_kinematics(np.asarray(q, dtype=np.float64)[None])
-    parts: dict[str, list] = {k: [] for k in ("cs", "cq", "cl", "cr", "cc", "bc", "bq", "bh", "bcol")}
-    for sh in link_shapes():
-        pos, quat = fk[sh.link][0][0], fk[sh.link][1][0]
-        if len(sh.capsule_radii):
-            n = len(sh.capsule_radii)
-            parts["cs"].append(pos + rotate(np.broadcast_to(quat, (n, 4)), sh.capsule_starts))
-            parts["cq"].append(multiply(np.broadcast_to(quat, (n, 4)), sh.capsule_quats))
-            parts["cl"].append(sh.capsule_lengths)
-            parts["cr"].append(sh.capsule_radii)
-            parts["cc"].extend([sh.color] * n)
-        if len(sh.box_half_sizes):
-            n = len(sh.box_half_sizes)
-            parts["bc"].append(pos + rotate(np.broadcast_to(quat, (n, 4)), sh.box_centers))
-            parts["bq"].append(multiply(np.broadcast_to(quat, (n, 4)), sh.box_quats))
-            parts["bh"].append(sh.box_half_sizes)
-            parts["bcol"].extend([sh.color] * n)
-    cat = lambda v: np.concatenate(v) if v else np.zeros((0,))  # noqa: E731
-    return {
-        "capsule_starts": cat(parts["cs"]),
-        "capsule_quats": cat(parts["cq"]),
-        "capsule_lengths": cat(parts["cl"]),
-        "capsule_radii": cat(parts["cr"]),
-        "capsule_colors": parts["cc"],
-        "box_centers": cat(parts["bc"]),
-        "box_quats": cat(parts["bq"]),
-        "box_half_sizes": cat(parts["bh"]),
-        "box_colors": parts["bcol"],
-    }
+    fk = pose_one(q)
+    ix = _primitive_index()
+    out = dict(ix)
+    for links, at, rot in ((ix["cap_links"], "capsule_starts", "capsule_quats"),
+                           (ix["box_links"], "box_centers", "box_quats")):  # fmt: skip
+        lp = np.array([fk[k][0] for k in links])
+        lq = np.array([fk[k][1] for k in links])
+        out[at] = lp + rotate(lq, ix[at])
+        out[rot] = multiply(lq, ix[rot])
+    return out
 
 
 def _step_time(steps: np.ndarray) -> list:
@@ -548,6 +609,15 @@ def live_blueprint(root: str = "/live"):
     )
 
 
+# The live view's series: an entity each, its lines named (four logs a tick rather than nine).
+SERIES = {
+    "goal": ("goal angle (rad)", "distance to the goal (rad)"),
+    "hold": ("hold (steps at the goal)", "needed (> --hold-steps)"),
+    "counts": ("attempt", "kept", "attempted"),
+    "stream": ("source fps", "dropped frames"),
+}
+
+
 class LiveView:
     """The live view of a recording session: one row per control tick, logged as it happens (rr.log, a
     dozen calls: ~1-2 ms a tick). The same geometry as the replay's (`link_shapes`, `forward_kinematics`),
@@ -566,6 +636,8 @@ class LiveView:
                      static=True)  # fmt: skip
         self.rec.log(f"{r}/leap/points", rr.Points3D.from_fields(radii=0.004, colors=[(90, 160, 255)]), static=True)
         self.rec.log(f"{r}/leap/bones", rr.LineStrips3D.from_fields(radii=0.002, colors=[(90, 160, 255)]), static=True)
+        for name, names in SERIES.items():
+            self.rec.log(f"{r}/series/{name}", rr.SeriesLines(names=list(names)), static=True)
 
     def log(self, s: LiveState) -> None:
         import rerun as rr
@@ -589,19 +661,14 @@ class LiveView:
         pts, strips = hand_skeleton(s.frame)
         rec.log(f"{r}/leap/points", rr.Points3D(pts))
         rec.log(f"{r}/leap/bones", rr.LineStrips3D(strips))
-        for name, value in (
-            ("goal_angle", s.goal_angle),
-            ("distance", s.distance),
-            ("hold", s.hold),
-            ("hold_needed", s.hold_steps + 1),
-            ("attempt", s.attempt + 1),
-            ("kept", s.kept),
-            ("attempted", s.attempted),
-            ("fps", s.fps),
-            ("dropped", s.dropped),
+        nan = float("nan")
+        for name, values in (
+            ("goal", (s.goal_angle, s.distance)),
+            ("hold", (s.hold, s.hold_steps + 1)),
+            ("counts", (s.attempt + 1, s.kept, s.attempted)),
+            ("stream", (s.fps, s.dropped)),
         ):
-            if value is not None:
-                rec.log(f"{r}/series/{name}", rr.Scalars(float(value)))
+            rec.log(f"{r}/series/{name}", rr.Scalars([nan if v is None else float(v) for v in values]))
         rec.log(f"{r}/status", rr.TextLog(s.status))
 
     def close(self, keep: bool = True) -> None:

@@ -109,7 +109,7 @@ def test_fifo_controls_and_the_rrd_view(tmp_path):
     status = sorted(rows["/live/status"])
     assert status == list(range(len(status)))  # one status row per control tick, none missing
     assert len(status) >= sum(e["length"] for e in eps) + 5  # the run steps plus the reset and paused ticks
-    assert sorted(rows["/live/series/distance"]) == status
+    assert sorted(rows["/live/series/goal"]) == status
     assert not rrd.with_name(rrd.name + ".partial").exists()
 
     # `quit` left a session that --resume continues: the quit goal comes back

@@ -318,3 +318,20 @@ def test_hold_counter():
     s = np.array([0, 1, 1, 0, 1, 1, 1, 0], bool)
     assert hold_counter(s).tolist() == [0, 1, 2, 0, 1, 2, 3, 0]
     assert hold_counter(np.zeros(0, bool)).tolist() == []
+
+
+def test_live_view_fk_and_primitives_agree_with_the_replay_drawing():
+    """The live view's one-configuration FK and world primitives are the replay's, to rounding."""
+    from shadowhand_env.rotations import rotate
+    from teleop.view import link_shapes, pose_one, world_primitives
+
+    q = np.random.default_rng(3).uniform(-0.5, 0.5, J.N_JOINTS)
+    fast, batched = pose_one(q), forward_kinematics(q[None])
+    for link, (pos, quat) in batched.items():
+        np.testing.assert_allclose(fast[link][0], pos[0], atol=1e-12)
+        np.testing.assert_allclose(fast[link][1], quat[0], atol=1e-12)
+    w = world_primitives(q)
+    sh = next(s for s in link_shapes() if len(s.capsule_radii))
+    pos, quat = batched[sh.link]
+    np.testing.assert_allclose(w["capsule_starts"][0], pos[0] + rotate(quat[0], sh.capsule_starts[0]), atol=1e-12)
+    assert len(w["capsule_radii"]) == sum(len(s.capsule_radii) for s in link_shapes())
