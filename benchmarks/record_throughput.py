@@ -138,10 +138,13 @@ def bench_mcap(n_files: int, T: int = 100) -> dict:
     rng = np.random.default_rng(0)
     t = np.linspace(0, 4, T + 1)[:, None]
     obs = np.sin(t * rng.uniform(0.5, 3, 61) + rng.uniform(0, 6, 61)) * rng.uniform(0.01, 1, 61)
+    obs[:, -4:] /= np.linalg.norm(obs[:, -4:], axis=1, keepdims=True)  # the reader checks unit quaternions
+    goal = rng.normal(size=7)
+    goal[3:] /= np.linalg.norm(goal[3:])
     ep = Episode(
         observations=obs,
         achieved_goals=obs[:, -7:],
-        desired_goals=np.tile(rng.normal(size=7), (T, 1)),
+        desired_goals=np.tile(goal, (T, 1)),
         actions=np.clip(obs[:-1, :20] * 3, -1, 1),
         rewards=-np.ones(T),
         successes=np.zeros(T, dtype=bool),
