@@ -84,7 +84,7 @@ def rest_joint_positions() -> np.ndarray:
 class ShadowHandBlockEnv(gym.Env):
     """Goal-conditioned, sparse-reward block rotation with a 25 Hz absolute-position-controlled hand."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
 
     def __init__(
         self,
@@ -99,7 +99,8 @@ class ShadowHandBlockEnv(gym.Env):
         self.render_mode = render_mode
         self.render_size = render_size
         self.goal_spec = BLOCK_ROTATION
-        self.physics = HandPhysics(physics)
+        # The target cube exists only where frames are drawn; "human" is PyBullet's own GUI window.
+        self.physics = HandPhysics(physics, gui=render_mode == "human", show_target=render_mode is not None)
         self.dt = self.physics.config.control_dt
         self.rest_joints = rest_joint_positions()
         self.rest_action = J.joints_to_action(self.rest_joints).astype(np.float32)
@@ -133,6 +134,7 @@ class ShadowHandBlockEnv(gym.Env):
         if options.get("goal_quat") is not None:
             goal = _quat_option(options["goal_quat"], "goal_quat")
         self.goal = np.concatenate([self.rest_block_position, goal])
+        self.physics.set_target_pose(self.goal[:3], self.goal[3:7])
         for tries in range(1, MAX_RESET_TRIES + 1):
             self._place(initial, rng)
             if self._block_at_rest():
@@ -163,16 +165,27 @@ class ShadowHandBlockEnv(gym.Env):
         at_goal = bool(self.goal_spec.success(obs["achieved_goal"], obs["desired_goal"]))
         info = self._info(obs, at_goal)
         reward = at_goal - 1.0  # = compute_reward(ag, g, info): the same goal test, computed once
-        return obs, reward, False, False, info
+        ag, g = obs["achieved_goal"], obs["desired_goal"]
+        return obs, reward, self.compute_terminated(ag, g, info), self.compute_truncated(ag, g, info), info
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
         """Sparse reward, batched over leading axes: 0 at the goal, -1 elsewhere."""
         return self.goal_spec.reward(achieved_goal, desired_goal)
 
+    def compute_terminated(self, achieved_goal, desired_goal, info=None):
+        """GoalEnv's termination: these are continuing tasks (hold the goal), never terminated early, as in
+        Gymnasium-Robotics' hand envs."""
+        return False
+
+    def compute_truncated(self, achieved_goal, desired_goal, info=None):
+        """GoalEnv's truncation: only the time limit ends an episode, and gymnasium's TimeLimit wrapper
+        (max_episode_steps at registration) applies it."""
+        return False
+
     def render(self):
         if self.render_mode == "rgb_array":
             return self.physics.render(*self.render_size)
-        return None
+        return None  # "human": PyBullet's window draws itself
 
     def close(self) -> None:
         self.physics.close()
@@ -201,6 +214,7 @@ class ShadowHandBlockEnv(gym.Env):
         """Put this env in the state an observation describes (joints, block, goal) with the hand
         commanded to `joint_targets`: a planning copy mirrors another env's scene this way."""
         self.goal = np.array(obs["desired_goal"], dtype=np.float64)
+        self.physics.set_target_pose(self.goal[:3], self.goal[3:7])
         self.physics.set_state(obs["observation"], joint_targets)
 
     @contextmanager

@@ -89,15 +89,44 @@ class PhysicsConfig:
 
 PALM_SURFACE_Z = 0.0111  # m, world height of the palm's upper face at the rest wrist pose
 BLOCK_REST_XY = (0.008, -0.015)  # m, where a resting block sits: clear of the thumb's base
+# The goal drawn beside the palm, not inside the block (Gymnasium-Robotics shows its target the same way).
+TARGET_OFFSET = (0.12, 0.0, 0.0)  # m
+TARGET_RGBA = (0.25, 0.8, 0.35, 0.45)
+
+
+class DisplayError(ValueError):
+    """No display for PyBullet's GUI window; the message says what to use instead, in one line."""
+
+
+def gui_available(environ=None) -> bool:
+    """Whether a GUI window can open: on Linux pybullet's GUI needs an X display, and connecting without
+    one aborts the whole process instead of raising, so the check must come first."""
+    env = os.environ if environ is None else environ
+    if sys.platform.startswith("linux"):
+        return bool(env.get("DISPLAY"))
+    return True
 
 
 class HandPhysics:
     """One PyBullet world: a fixed-base Shadow Hand, palm up, and a free cube."""
 
-    def __init__(self, config: PhysicsConfig | None = None) -> None:
+    def __init__(self, config: PhysicsConfig | None = None, *, gui: bool = False, show_target: bool = False) -> None:
+        """`gui` opens PyBullet's own window (render_mode "human"); `show_target` adds the goal as a
+        visual-only cube (rendering only). Neither changes the dynamics: the target has no collision shape
+        and no mass, so the trajectories are bit-identical with and without it (a test checks)."""
         self.config = config or PhysicsConfig()
+        self.client = -1
+        self.show_target = bool(show_target)
+        self.target = None
+        self._target_pose = None
+        if gui and not gui_available():
+            raise DisplayError('render_mode="human" needs a display (DISPLAY is not set); use '
+                               'render_mode="rgb_array" or `sagail replay --video FILE.mp4`')  # fmt: skip
         with _QuietStdout():
-            self.client = pb.connect(pb.DIRECT)
+            self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self.client < 0:
+            raise DisplayError('pybullet could not open its GUI window; use render_mode="rgb_array"')
+        self.gui = bool(gui)
         self._build()
 
     def _build(self) -> None:
@@ -143,6 +172,9 @@ class HandPhysics:
             # infinite plane would be broadphase pairs every substep (trajectories are bit-identical without).
             pb.setCollisionFilterGroupMask(self.floor, -1, 2, 2, physicsClientId=self.client)
             pb.setCollisionFilterGroupMask(self.block, -1, 3, 3, physicsClientId=self.client)
+        self.target = self._make_target() if self.show_target else None
+        if self.target is not None and self._target_pose is not None:
+            self.set_target_pose(*self._target_pose)
 
     # -- construction ---------------------------------------------------------------------------------
     def _make_block(self) -> int:
@@ -157,6 +189,22 @@ class HandPhysics:
                           rollingFriction=0.0, linearDamping=0.0, angularDamping=0.0,
                           physicsClientId=self.client)  # fmt: skip
         return body
+
+    def _make_target(self) -> int:
+        """The goal orientation as a translucent cube: a visual shape only (no collision shape, mass 0), so
+        the solver never sees it; created last, so the hand's and the block's body ids do not move."""
+        h = self.config.block_half_size
+        visual = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=list(TARGET_RGBA),
+                                      physicsClientId=self.client)  # fmt: skip
+        return pb.createMultiBody(0.0, -1, visual, basePosition=[0, 0, -1.0], physicsClientId=self.client)
+
+    def set_target_pose(self, position, quat_wxyz) -> None:
+        """Where the target cube is drawn (kept across resets); a no-op without `show_target`."""
+        self._target_pose = (np.asarray(position, dtype=np.float64), np.asarray(quat_wxyz, dtype=np.float64))
+        if self.target is not None:
+            pos = (self._target_pose[0] + np.asarray(TARGET_OFFSET)).tolist()
+            pb.resetBasePositionAndOrientation(self.target, pos, to_pybullet(self._target_pose[1]).tolist(),
+                                               physicsClientId=self.client)  # fmt: skip
 
     def _enable_finger_contacts(self) -> None:
         """Self-collision is off for the hand (it costs ~2x in stepping); re-enable only the pairs that
