@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("sagail.evaluate", "evaluate a trained run"),
     "compare": ("sagail.compare", "compare runs: learning curves and a table"),
     "demo": ("sagail.demo", "the quickstart: the whole pipeline on embedded defaults"),
+    "export": ("sagail.export", "export a demo folder as a Minari dataset"),
 }
 
 

@@ -14,7 +14,10 @@ Channels (all message encoding `json`, schema encoding `jsonschema`):
   /joint_targets  t, positions: the 24 joint targets commanded at step t (radians, JOINT_NAMES order)
   /source_frame   t, timestamp_us, frame: the raw source frame in effect at step t, where the source
                   has one (Leap frames, for the replay's skeleton view)
+  /tf, /scene, /joint_states   Foxglove's own types, drawn from the states (`teleop.foxglove`; format 2)
 Metadata record `episode` (string -> string; non-strings JSON-encoded).
+Log times (format 2): the episode's `created` time + t x the control step, so a viewer's clock shows when
+it was recorded (format 1 counted from 0); still nothing from the wall clock beyond `created`, settable.
 """
 
 from __future__ import annotations
@@ -40,11 +43,14 @@ from mcap.writer import CompressionType, Writer
 
 from shadowhand_env.files import PARTIAL_SUFFIX, partial_path
 from shadowhand_env.joints import JOINT_NAMES
+from teleop import foxglove
 from teleop.episodes import Episode, utc_now
 from teleop.hold import hold_stats
 from teleop.timing import CONTROL_PERIOD_NS
 
-FORMAT = "goal-sagail-demo/1"
+FORMAT = "goal-sagail-demo/2"
+# What the reader accepts: 1 (before the Foxglove channels, times from 0) reads unchanged.
+READABLE_FORMATS = ("goal-sagail-demo/1", FORMAT)
 METADATA_NAME = "episode"
 
 STEP_TOPIC = "/step"
@@ -195,6 +201,18 @@ def decode_metadata(record: Mapping[str, str]) -> dict[str, Any]:
     return out
 
 
+def created_ns(created: Any) -> int:
+    """The `created` stamp (UTC, `YYYY-MM-DDTHH:MM:SSZ`) in ns since the Unix epoch: where a file's log times
+    start. A stamp that does not parse (a test's placeholder) starts them at 0, as format 1 did."""
+    from datetime import datetime, timezone
+
+    try:
+        when = datetime.strptime(str(created), "%Y-%m-%dT%H:%M:%SZ").replace(tzinfo=timezone.utc)
+    except ValueError:
+        return 0
+    return int(when.timestamp()) * 1_000_000_000
+
+
 def project_version() -> str:
     try:
         from importlib.metadata import version
@@ -260,9 +278,11 @@ class DemoWriter:
         self.path = Path(path)
         self.partial = partial_path(self.path)
         self.period_ns = int(period_ns)
+        self.start_ns = created_ns(metadata.get("created"))
         self._dims = (int(obs_dim), int(goal_dim), int(action_dim))
         self._steps = 0
         self._final = False
+        self._states: list[tuple[Any, Any, Any]] = []  # (observation, achieved, desired) for the Foxglove channels
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.partial, "wb")  # noqa: SIM115 - closed in finish/abort
         try:
@@ -277,7 +297,16 @@ class DemoWriter:
                 {"joint_names": _encode(list(JOINT_NAMES)), "unit": "rad"},
             )
             self._add_channel(SOURCE_FRAME_TOPIC, source_frame_schema(), {})
-            self._writer.add_metadata(METADATA_NAME, encode_metadata({"format": FORMAT, **metadata}))
+            for topic in foxglove.topics_for(obs_dim, goal_dim):
+                name = foxglove.SCHEMAS[topic]
+                schema_id = self._writer.register_schema(
+                    name=f"foxglove.{name}", encoding="jsonschema", data=foxglove.schema_data(name)
+                )
+                self._channels[topic] = self._writer.register_channel(
+                    topic=topic, message_encoding="json", schema_id=schema_id, metadata={}
+                )
+            md = {"format": FORMAT, **{k: v for k, v in metadata.items() if k != "format"}}  # this writer's format
+            self._writer.add_metadata(METADATA_NAME, encode_metadata(md))
         except BaseException:
             self.abort()
             raise
@@ -291,7 +320,7 @@ class DemoWriter:
         )
 
     def _add(self, topic: str, t: int, payload: str) -> None:
-        time_ns = t * self.period_ns
+        time_ns = self.start_ns + t * self.period_ns
         self._writer.add_message(self._channels[topic], time_ns, payload.encode(), time_ns, sequence=t)
 
     def add_step(
@@ -326,6 +355,7 @@ class DemoWriter:
             "is_success": bool(is_success),
         }
         self._add(STEP_TOPIC, t, _encode(body))
+        self._states.append((body["observation"], body["achieved_goal"], body["desired_goal"]))
         self._steps += 1
 
     def add_final(self, observation, achieved_goal, desired_goal) -> None:
@@ -339,6 +369,18 @@ class DemoWriter:
         }
         self._add(FINAL_TOPIC, t, _encode(body))
         self._final = True
+        self._states.append((body["observation"], body["achieved_goal"], body["desired_goal"]))
+        self._add_foxglove()
+
+    def _add_foxglove(self) -> None:
+        """The Foxglove channels for s_0..s_T, in one batch (the kinematics run over the whole episode)."""
+        if not any(topic in self._channels for topic in foxglove.SCHEMAS):
+            return
+        obs, ag, dg = (np.array(col, dtype=np.float64) for col in zip(*self._states, strict=True))
+        times = self.start_ns + np.arange(len(obs)) * self.period_ns
+        for topic, payloads in foxglove.messages(times, obs, ag, dg).items():
+            for t, payload in enumerate(payloads):
+                self._add(topic, t, payload)
 
     def finish(self) -> Path:
         """Close the MCAP (summary, index), flush to disk, and move it under its final name."""
@@ -648,6 +690,9 @@ def read_episode(path: str | os.PathLike, *, allow_partial: bool = False) -> Epi
     if METADATA_NAME not in raw.metadata:
         raise DemoFileError("no 'episode' metadata record")
     metadata = decode_metadata(raw.metadata[METADATA_NAME])
+    fmt = metadata.get("format")
+    if isinstance(fmt, str) and fmt.startswith("goal-sagail-demo/") and fmt not in READABLE_FORMATS:
+        raise DemoFileError(f"format {fmt!r} is newer than this reader ({', '.join(READABLE_FORMATS)}); upgrade")
     steps = _objects(_decode(raw.messages.get(STEP_TOPIC, []), STEP_TOPIC), STEP_TOPIC)
     finals = _objects(_decode(raw.messages.get(FINAL_TOPIC, []), FINAL_TOPIC), FINAL_TOPIC)
     _check_sequence(steps, STEP_TOPIC)

@@ -85,5 +85,12 @@ def input_file(cfg: RecordConfig):
 
 
 def source_file(cfg: RecordConfig) -> str:
+    """The input file as the episodes store it: relative to the session folder (`out_dir`), so a demo set
+    moved together with its input still names it; "" for a stream without a file."""
     path = input_file(cfg)
-    return os.fspath(path) if path else ""
+    if not path:
+        return ""
+    try:
+        return os.path.relpath(os.path.abspath(path), os.path.abspath(cfg.out_dir))
+    except ValueError:  # another drive (Windows): no relative path exists
+        return os.path.abspath(path)

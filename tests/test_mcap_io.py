@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 from mcap.exceptions import EndOfFile
@@ -21,6 +22,7 @@ from teleop.mcap_io import (
     STEP_TOPIC,
     DemoFileError,
     DemoWriter,
+    created_ns,
     load_episodes,
     read_episode,
     read_messages,
@@ -76,14 +78,20 @@ def plain_read(path) -> tuple[dict, dict[str, list[dict]], dict[str, object]]:
     with open(path, "rb") as f:
         reader = make_reader(f)
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        start = created_ns(meta["episode"].get("created"))
         by_topic: dict[str, list[dict]] = {}
         channels = {}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             assert channel.message_encoding == "json"
             assert schema.encoding == "jsonschema"
             body = json.loads(message.data)
-            validate(body, json.loads(schema.data))
-            assert message.log_time == body["t"] * 40_000_000  # deterministic: from t, not the clock
+            if schema.name.startswith("foxglove."):  # the published schemas: a full validator
+                jsonschema.Draft202012Validator(json.loads(schema.data)).validate(body)
+            else:
+                validate(body, json.loads(schema.data))
+                assert message.sequence == body["t"]
+            # deterministic: the episode's created stamp + t, not the clock
+            assert message.log_time == start + message.sequence * 40_000_000
             by_topic.setdefault(channel.topic, []).append(body)
             channels[channel.topic] = channel
     return meta, by_topic, channels
@@ -143,7 +151,7 @@ def test_plain_mcap_reader_and_schemas(tmp_path):
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
-    assert summary.statistics.message_count == 30 * 3 + 1
+    assert summary.statistics.message_count == 30 * 3 + 1 + 3 * 31  # + /tf, /scene, /joint_states
 
 
 def test_schema_validator_rejects_bad_messages(tmp_path):

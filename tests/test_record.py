@@ -603,4 +603,4 @@ def test_synthetic_record_export_rerecord_round_trip(tmp_path, generator, hold):
     for a, b in zip(first.paths, again.paths, strict=True):
         assert step_bytes(a) == step_bytes(b)
     md = load_episodes(again.out_dir)[0].metadata
-    assert md["source"] == "joints" and md["source_file"] == str(joints)
+    assert md["source"] == "joints" and md["source_file"] == "../demos.csv"  # relative to the session

@@ -120,7 +120,7 @@ def test_real_leap_recordings_record_and_retarget(shared_dir, tmp_path, name, ha
     assert not list(out.glob("*.partial"))
     for ep in load_episodes(out):  # kept or not (the hold filter decides), a kept file is whole
         assert len(ep) == 25 and np.all(np.isfinite(ep.joint_targets))
-        assert ep.metadata["source_file"] == str(path)
+        assert (out / ep.metadata["source_file"]).resolve() == path.resolve()  # relative to the session
     csv = tmp_path / "joints.csv"
     rc, err = run_cli("retarget", path, "--out", csv, "--hand", hand)
     assert rc == 0, err
