@@ -1,4 +1,5 @@
-"""`sagail replay PATH [--episode K] [--save FILE.rrd]`: demos in rerun (thin over `teleop.replay`)."""
+"""`sagail replay PATH [--episode K] [--save FILE.rrd | --video FILE.mp4]`: demos in rerun (thin over
+`teleop.replay`), or as a video (`teleop.video`)."""
 
 from __future__ import annotations
 
@@ -36,12 +37,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(no viewer; add --save to also write the .rrd); exit 1 when it exceeds --tolerance",
     )
     p.add_argument("--tolerance", type=float, default=0.0, help="--resim: largest deviation accepted (default 0)")
+    p.add_argument(
+        "--video",
+        metavar="FILE.mp4",
+        help="write the rendered scene with the target, 25 fps, goal distance and hold count overlaid (no rerun)",
+    )
+    p.add_argument("--video-size", type=_size, default=(320, 320), metavar="WxH", help="--video frame size")
+
+
+def run_video(args: argparse.Namespace) -> int:
+    from teleop.video import write_video
+
+    result = write_video(args.path, args.video, episode=args.episode, size=args.video_size)
+    print(
+        f"replay: {result.episodes} episode(s), {result.frames} frames -> {result.path} in {result.seconds:.1f} s",
+        file=sys.stderr,
+    )
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from teleop.replay import parse_joints, replay, resimulate_path
 
     parse_joints(args.joints)  # fail on a bad name before any work
+    if getattr(args, "video", None):
+        return run_video(args)
     status = 0
     if args.resim:
         results = resimulate_path(args.path, args.episode)

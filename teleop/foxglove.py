@@ -158,19 +158,26 @@ def messages(
     topics = topics_for(obs.shape[1], goal_dim)
     stamps = [_stamp(int(t)) for t in times_ns]
     out: dict[str, list[str]] = {}
+    # /tf and /joint_states are the bulk (25 transforms, 24 joints a state): their JSON is put together from
+    # pre-encoded pieces, the same text `_encode` gives for the dicts (a test checks), ~3x faster.
+    stamp_text = [_encode(st) for st in stamps]
     if TF_TOPIC in topics:
-        links = link_transforms(obs[:, :N_JOINTS])
+        links = [(_encode({"parent_frame_id": p, "child_frame_id": c, "translation": _vec3(tr)})[1:-1], rot)
+                 for p, c, tr, rot in link_transforms(obs[:, :N_JOINTS])]  # fmt: skip
         out[TF_TOPIC] = [
-            _encode({"transforms": [{"timestamp": stamps[i], "parent_frame_id": p, "child_frame_id": c,
-                                     "translation": _vec3(tr), "rotation": _quat(rot[i])}
-                                    for p, c, tr, rot in links]})
+            '{"transforms":['
+            + ",".join(f'{{"timestamp":{stamp_text[i]},{head},"rotation":{{"x":{r[1]!r},"y":{r[2]!r},"z":{r[3]!r},'
+                       f'"w":{r[0]!r}}}}}' for head, rot in links for r in (rot[i],))
+            + "]}"
             for i in range(n)
         ]  # fmt: skip
     if JOINT_STATES_TOPIC in topics:
         q, dq = _r(obs[:, :N_JOINTS]), _r(obs[:, N_JOINTS : 2 * N_JOINTS])
+        names = [_encode(name) for name in JOINT_NAMES]
         out[JOINT_STATES_TOPIC] = [
-            _encode({"timestamp": stamps[i], "joints": [{"name": name, "position": q[i][j], "velocity": dq[i][j]}
-                                                        for j, name in enumerate(JOINT_NAMES)]})
+            f'{{"timestamp":{stamp_text[i]},"joints":['
+            + ",".join(f'{{"name":{nm},"position":{q[i][j]!r},"velocity":{dq[i][j]!r}}}' for j, nm in enumerate(names))
+            + "]}"
             for i in range(n)
         ]  # fmt: skip
     if SCENE_TOPIC in topics:

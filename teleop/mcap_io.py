@@ -233,6 +233,7 @@ def _as_list(x) -> list:
 # default level 3 (~87 kB of messages instead of ~105 kB) for ~30 ms more per episode; levels 17-19 are no
 # smaller here and twice as slow. (The shipped set was written at 19: same messages, same size.)
 ZSTD_LEVEL = 15
+FOXGLOVE_ZSTD_LEVEL = 6
 
 
 class _LeveledZstd:
@@ -378,6 +379,12 @@ class DemoWriter:
             return
         obs, ag, dg = (np.array(col, dtype=np.float64) for col in zip(*self._states, strict=True))
         times = self.start_ns + np.arange(len(obs)) * self.period_ns
+        # The demo channels end their chunk here, at the file's zstd level; the Foxglove channels (drawn
+        # from them, ~4x their JSON) go in a chunk of their own at FOXGLOVE_ZSTD_LEVEL: on ~740 kB of text
+        # level 15 takes ~85 ms, level 6 ~16 ms for 56 kB (level 3: 2 ms, 72 kB). mcap's writer has no
+        # public call to end a chunk.
+        with _zstd_level(ZSTD_LEVEL):
+            self._writer._Writer__finalize_chunk()
         for topic, payloads in foxglove.messages(times, obs, ag, dg).items():
             for t, payload in enumerate(payloads):
                 self._add(topic, t, payload)
@@ -388,8 +395,12 @@ class DemoWriter:
             self.abort()
             raise RuntimeError(f"{self.path.name}: finish without add_final")
         try:
-            with _zstd_level(ZSTD_LEVEL):  # the episode's single chunk is compressed here
-                self._writer.finish()
+            if any(topic in self._channels for topic in foxglove.SCHEMAS):
+                with _zstd_level(FOXGLOVE_ZSTD_LEVEL):  # the Foxglove chunk (see _add_foxglove)
+                    self._writer.finish()
+            else:
+                with _zstd_level(ZSTD_LEVEL):  # the episode's single chunk is compressed here
+                    self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
             self._file.close()

@@ -140,3 +140,26 @@ def test_other_goal_envs_get_the_scene_only(tmp_path):
     validator = jsonschema.Draft202012Validator(foxglove.schema("SceneUpdate"))
     for _, message in chans[foxglove.SCENE_TOPIC]:
         validator.validate(json.loads(message.data))
+
+
+def test_replay_video_decodes_with_one_frame_per_state(demo_dir, tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    from sagail.cli import main
+
+    out = tmp_path / "v" / "demo.mp4"
+    src = sorted(demo_dir.glob("*.mcap"))[0]
+    assert main(["replay", str(src), "--video", str(out), "--video-size", "96x96"]) == 0
+    assert out.exists() and not list(out.parent.glob("*partial*"))
+    cap = cv2.VideoCapture(str(out))
+    try:
+        assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(25)
+        frames = 0
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            frames += 1
+            assert img.shape == (96, 96, 3)
+    finally:
+        cap.release()
+    assert frames == len(read_episode(src)) + 1
