@@ -133,53 +133,53 @@ class TrainConfig:
     """Immutable: values resolved when a run starts go into a copy (`dataclasses.replace`), so a config
     handed to a run is the one it was given, and the run's state lives on the trainer."""
 
-    algo: str = "ddpg-her"
-    env_id: str = "PointReach-v0"
-    out: str = "runs/run"
+    algo: str = "ddpg-her"  # ddpg-her | ddpgfd-her | goal-gail | goal-sagail
+    env_id: str = "PointReach-v0"  # gymnasium goal-env id
+    out: str = "runs/run"  # run folder: config.json, metrics.csv, checkpoint.pt
     demos: str | None = None  # MCAP demo folder (or a note when demos were passed in memory)
-    preset: str = "paper"
-    seed: int = 0
-    epochs: int = 50
+    preset: str = "paper"  # the preset the run sizes came from (paper | cpu | smoke)
+    seed: int = 0  # the one seeding point of the run
+    epochs: int = 50  # epochs to train
     # Algorithm 1's loop sizes
-    n_cycles: int = 50
-    episodes_per_cycle: int = 40
-    num_envs: int = 8
-    n_batches: int = 40
-    batch_size: int = 5120
-    disc_batches: int = 40
+    n_cycles: int = 50  # cycles an epoch
+    episodes_per_cycle: int = 40  # episodes collected a cycle
+    num_envs: int = 8  # envs stepped side by side while collecting
+    n_batches: int = 40  # policy updates a cycle
+    batch_size: int = 5120  # transitions a policy update
+    disc_batches: int = 40  # discriminator updates a cycle
     disc_batch_size: int = 512  # half expert, half agent transitions
-    n_test_episodes: int = 100
+    n_test_episodes: int = 100  # evaluation episodes an epoch
     buffer_size: int = 1_000_000  # R_B capacity in transitions
     # networks and DDPG (HER code values)
-    hidden: int = 256
+    hidden: int = 256  # units a hidden layer (policy, critic, discriminator)
     layers: int = 4  # paper 4 x 256; authors' code 3 x 256
     precision: str = "fp32"  # "bf16": hidden layers under bf16 autocast, faster on AMX CPUs (networks.MLP)
-    gamma: float = 0.98
-    polyak: float = 0.95
-    lr_actor: float = 1e-3
-    lr_critic: float = 1e-3
-    lr_disc: float = 1e-3
-    action_l2: float = 1.0
-    noise_eps: float = 0.2
-    random_eps: float = 0.3
-    replay_k: int = 4
-    clip_obs: float = 200.0
-    norm_clip: float = 5.0
+    gamma: float = 0.98  # discount
+    polyak: float = 0.95  # target-network averaging: target <- polyak target + (1 - polyak) online
+    lr_actor: float = 1e-3  # actor learning rate
+    lr_critic: float = 1e-3  # critic learning rate
+    lr_disc: float = 1e-3  # discriminator learning rate
+    action_l2: float = 1.0  # L2 penalty on the actor's (normalised) actions
+    noise_eps: float = 0.2  # Gaussian exploration noise, std in action units
+    random_eps: float = 0.3  # probability of a uniformly random exploration action
+    replay_k: int = 4  # HER 'future' ratio: k relabelled per original (80% at k = 4)
+    clip_obs: float = 200.0  # observations clipped to +-this before normalising
+    norm_clip: float = 5.0  # normalised inputs clipped to +-this many std
     target_update: str = "cycle"  # soft update once per cycle (HER code) or after every "batch"
     q_clip: str = "auto"  # "auto": [-1/(1-g), delta_max/(1-g)] for GAIL rewards; "env": [-1/(1-g), 0]
     # DDPGfD
     ddpgfd_mode: str = "bc"  # "bc": BC loss + Q-filter (Nair et al.); "preload": demos in R_B only
-    prm_loss_weight: float = 1e-3
-    aux_loss_weight: float = 1.0 / 128
+    prm_loss_weight: float = 1e-3  # DDPGfD: weight of the actor's Q loss
+    aux_loss_weight: float = 1.0 / 128  # DDPGfD: weight of the behaviour-cloning loss
     q_filter_precision: str | None = None  # None: the nets' precision; "fp32": the filter's Q values in fp32
     # GAIL reward and schedules
     gail_mix: str = "paper"  # "paper": (1-d) r + d D; "add": r + d D (authors' code)
     delta_schedule: str = "linear"  # linear | success | constant
-    delta_start: float = 0.5
-    delta_end: float = 0.0
-    expert_fraction_schedule: str = "linear"
-    expert_fraction_start: float = 0.5
-    expert_fraction_end: float = 0.0
+    delta_start: float = 0.5  # GAIL reward weight delta at the start
+    delta_end: float = 0.0  # delta at the end of the annealing
+    expert_fraction_schedule: str = "linear"  # share of R_E in a policy batch: linear | success | constant
+    expert_fraction_start: float = 0.5  # R_E's batch share at the start
+    expert_fraction_end: float = 0.0  # R_E's batch share at the end of the annealing
     anneal_epochs: int | None = None  # None: the run's epochs (resolved when the run starts)
     expert_fraction_floor: str = "blend"  # "blend": 0.5 annealed toward R_E's share of R_E u R_B; "union"; "none"
     # self-adaptive expert buffer
@@ -190,9 +190,9 @@ class TrainConfig:
     trivial_return: float | None = None  # authors' code: -2 (returns >= it stay out of R_E)
     # running
     device: str = "cpu"  # "cpu", "cuda", "auto"
-    torch_threads: int | None = None
+    torch_threads: int | None = None  # torch CPU threads (None: torch's default)
     env_workers: int = 0  # collect in this many worker processes (0: in this one); same episodes either way
-    progress: bool = True
+    progress: bool = True  # a progress line an epoch on stderr
     extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count); replaced, never edited
 
     @property
@@ -297,3 +297,44 @@ def parse_override(text: str) -> tuple[str, object]:
     if isinstance(default, float) or key in ("c_comb", "trivial_return"):
         return key, float(raw)
     return key, raw
+
+
+def settings() -> list[tuple[str, str, str, str]]:
+    """(field, type, default, meaning) for every TrainConfig field, in declaration order. The meaning is the
+    field's own comment in this file (the dataclass source, read with `ast` and `tokenize`), so the table
+    cannot drift from the code: one place says what a setting means."""
+    import ast
+    import inspect
+    import io
+    import tokenize
+
+    source = inspect.getsource(TrainConfig)
+    comments: dict[int, str] = {}
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT:
+            comments[tok.start[0]] = tok.string.lstrip("#").strip()
+    rows = []
+    defaults = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    for node in ast.parse(source).body[0].body:
+        if not isinstance(node, ast.AnnAssign) or not isinstance(node.target, ast.Name):
+            continue
+        name = node.target.id
+        meaning = comments.get(node.lineno, "")
+        f = defaults[name]
+        if f.default is not dataclasses.MISSING:
+            default = repr(f.default)
+        elif f.default_factory is not dataclasses.MISSING:
+            default = repr(f.default_factory())
+        else:
+            default = "(required)"
+        rows.append((name, ast.unparse(node.annotation), default, meaning))
+    return rows
+
+
+def settings_table() -> str:
+    """`sagail train --list-settings`: one line a setting; override any with `--set FIELD=VALUE`."""
+    rows = settings()
+    w = [max(len(r[i]) for r in rows) for i in range(3)]
+    head = f"{'field':<{w[0]}}  {'type':<{w[1]}}  {'default':<{w[2]}}  meaning"
+    body = [f"{n:<{w[0]}}  {t:<{w[1]}}  {d:<{w[2]}}  {m}".rstrip() for n, t, d, m in rows]
+    return "\n".join([head, *body, "", "override with --set FIELD=VALUE; presets: " + ", ".join(PRESETS)])

@@ -43,9 +43,19 @@ def _raise_terminated(signum, frame):
     raise Terminated
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("goal-sagail")
+    except PackageNotFoundError:  # a source checkout on sys.path
+        return "0+unknown"
+
+
 def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, dict]:
     parser = argparse.ArgumentParser(prog="sagail", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
+    parser.add_argument("--version", action="version", version=f"sagail {_version()}", help="print the version")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = {}
     wanted = next((a for a in argv if not a.startswith("-")), None)

@@ -10,7 +10,7 @@ from sagail.errors import UserError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders written by `sagail train`")
     p.add_argument("--out", help="folder for compare.png and summary.csv (default: RUNS_PARENT/compare)")
 
 

@@ -27,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="sagail-demo", metavar="DIR", help="where everything goes (default ./sagail-demo)")
     p.add_argument("--episodes", type=int, default=6, metavar="N", help="teleoperator attempts to record (default 6)")
     p.add_argument("--epochs", type=int, default=3, metavar="N", help="training epochs of the cpu preset (default 3)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the recording and the training (default 0)")
     p.add_argument("--demos", default=str(SHIPPED_SET), metavar="DIR", help="demo set to analyse and train from")
 
 

@@ -6,11 +6,11 @@ import argparse
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `sagail train`")
+    p.add_argument("--episodes", type=int, default=100, metavar="N", help="episodes to run (default 100)")
     p.add_argument("--record", metavar="DIR", help="write the rollouts as MCAP demo files into DIR")
     p.add_argument("--only-successful", action="store_true", help="with --record: keep successful ones")
-    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--seed", type=int, default=12345, help="evaluation seed (default 12345)")
     p.add_argument("--epoch", type=int, help="the policy saved after this epoch (default: the latest)")
     p.add_argument("--env", metavar="ID", help="run the policy on this env instead (same obs/goal/action sizes)")
     p.add_argument(

@@ -13,15 +13,23 @@ DEFAULT_EPISODE_STEPS = 100  # the hand tasks' episode length
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from shadowhand_env import ENV_IDS
+    from teleop.record import load_sources
+    from teleop.sources.synthetic import available_generators
+
     p.add_argument(
         "--source",
         required=True,
         metavar="NAME",
-        help="hand source: leap-replay, leap-live, joints, synthetic",
+        help=f"hand source: {', '.join(load_sources())}",  # the registry, as the recorder loads it
     )
     src = p.add_argument_group("source input (one, as the source needs)")
     src.add_argument("--input", metavar="FILE", help="file of a file source (leap-replay, joints)")
-    src.add_argument("--generator", metavar="NAME", help="synthetic generator")
+    src.add_argument(
+        "--generator",
+        metavar="NAME",
+        help=f"synthetic generator (needed by synthetic): {', '.join(available_generators())}",
+    )
     src.add_argument("--url", metavar="WS_URL", help="live service (default ws://127.0.0.1:6437/v6.json)")
     p.add_argument("--out", required=True, metavar="DIR", help="output dir: episode_*.mcap, session.json")
     p.add_argument(
@@ -32,7 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="attempted episodes in total (default: all the stream holds; for endless sources 10)",
     )
     p.add_argument("--seed", type=int, default=0, help="run seed: every episode's reset seed derives from it")
-    p.add_argument("--env", default=DEFAULT_ENV, metavar="ID", help=f"env id (default {DEFAULT_ENV})")
+    p.add_argument(
+        "--env", default=DEFAULT_ENV, metavar="ID", help=f"env id: {', '.join(ENV_IDS)} (default {DEFAULT_ENV})"
+    )
     p.add_argument(
         "--hold-steps",
         type=int,
@@ -86,6 +96,10 @@ def source_kwargs(name: str, args: argparse.Namespace, episodes: int | None) -> 
         raise UserError(str(exc)) from None
     fields = {f.name: f for f in dataclasses.fields(config)} if config is not None else {}
     by_flag = {f.metadata["flag"]: f for f in fields.values() if "flag" in f.metadata}
+    if "generator" in by_flag and args.generator is None:  # a default generator would hide a forgotten flag
+        from teleop.sources.synthetic import available_generators
+
+        raise UserError(f"source {name!r} needs --generator NAME; available: {', '.join(available_generators())}")
     kwargs: dict = {}
     for flag in FLAGS:
         value, f = getattr(args, flag), by_flag.get(flag)

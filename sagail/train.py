@@ -7,14 +7,34 @@ import json
 from pathlib import Path
 
 
+class ListSettings(argparse.Action):
+    """`--list-settings`: the TrainConfig table, printed before the required flags are checked."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from learner.config import settings_table
+
+        print(settings_table())
+        parser.exit(0)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from learner.config import ALGOS, PRESETS
+    from shadowhand_env import ENV_IDS
 
-    p.add_argument("--algo", required=True, choices=ALGOS)
-    p.add_argument("--env", required=True, help="gymnasium goal-env id, e.g. ShadowHandBlockRotateZ-v0")
+    p.add_argument("--list-settings", action=ListSettings, help="print every training setting (type, default, meaning)")
+    p.add_argument("--algo", required=True, choices=ALGOS, help=f"the method: {', '.join(ALGOS)}")
+    p.add_argument(
+        "--env",
+        required=True,
+        metavar="ID",
+        help=f"gymnasium goal-env id: {', '.join(ENV_IDS)}, or a Gymnasium-Robotics id (Fetch*, HandManipulate*)",
+    )
     p.add_argument("--demos", help="folder of MCAP demo episodes (needed by the imitation algorithms)")
     p.add_argument("--out", required=True, help="run folder (config.json, metrics.csv, checkpoint.pt)")
-    p.add_argument("--epochs", type=int)
+    p.add_argument("--epochs", type=int, metavar="N", help="epochs to train (default: the preset's)")
     p.add_argument("--seed", type=int, help="default 0 (a resumed run keeps its own)")
     p.add_argument("--preset", default="paper", choices=list(PRESETS), help="run size (default: paper)")
     p.add_argument(

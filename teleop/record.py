@@ -151,7 +151,7 @@ def record(config: RecordConfig) -> RecordResult:
     steps_done, t_start = 0, time.perf_counter()
     status = "interrupted"
     try:
-        attempt = session.attempted
+        attempt = first_attempt = session.attempted
         if plan is None and attempt > 0 and not source.closed_loop:
             _skip_ticks(feed, attempt * length_default)  # resume an open-loop stream where it was cut
         while total is None or attempt < total:
@@ -180,7 +180,7 @@ def record(config: RecordConfig) -> RecordResult:
             account(session, run_info, outcome, source, feed)
             session.write(out / SESSION_FILE)
             if cfg.progress:
-                _progress(outcome, session, total, steps_done, time.perf_counter() - t_start)
+                _progress(outcome, session, total, steps_done, time.perf_counter() - t_start, attempt - first_attempt)
         status = "stream ended" if session.stream_ended else "complete"
     except OSError as exc:  # a failed write (disk full, read-only): say so in the session
         status = "failed"
@@ -387,12 +387,21 @@ def _write(path: Path, metadata: dict, rollout: Rollout, period_ns: int) -> None
                   final_desired_goal=rollout.final_desired_goal)  # fmt: skip
 
 
-def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float) -> None:
+def eta_text(done: int, left: int | None, elapsed: float) -> str:
+    """'ETA 1m05s' from this run's pace (attempts done in `elapsed` s); '' when unknown."""
+    if not done or left is None or elapsed <= 0:
+        return ""
+    s = int(round(elapsed / done * max(left, 0)))
+    return f"; ETA {s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else f"; ETA {s // 60}m{s % 60:02d}s"
+
+
+def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float, done: int = 0) -> None:
     verdict = f"kept -> {o.file}" if o.kept else f"rejected ({o.reason})"
     rate = steps / elapsed if elapsed > 0 else 0.0
+    eta = eta_text(done, None if total is None else total - (o.attempt + 1), elapsed)
     print(
         f"record: episode {o.attempt + 1}/{total or '?'} {verdict}; kept {session.kept}, "
-        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)",
+        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time){eta}",
         file=sys.stderr,
         flush=True,
     )
