@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("sagail.evaluate", "evaluate a trained run"),
     "compare": ("sagail.compare", "compare runs: learning curves and a table"),
     "demo": ("sagail.demo", "the quickstart: the whole pipeline on embedded defaults"),
+    "export": ("sagail.export", "export a demo folder as a Minari dataset"),
 }
 
 
@@ -42,9 +43,19 @@ def _raise_terminated(signum, frame):
     raise Terminated
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("goal-sagail")
+    except PackageNotFoundError:  # a source checkout on sys.path
+        return "0+unknown"
+
+
 def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, dict]:
     parser = argparse.ArgumentParser(prog="sagail", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
+    parser.add_argument("--version", action="version", version=f"sagail {_version()}", help="print the version")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules = {}
     wanted = next((a for a in argv if not a.startswith("-")), None)

@@ -162,7 +162,7 @@ def record(config: RecordConfig) -> RecordResult:
     stop_error: RecordError | None = None
     ended_as = None  # quit, device disconnected, stream stalled
     try:
-        attempt = session.attempted
+        attempt = first_attempt = session.attempted
         if plan is None and attempt > 0 and not source.closed_loop and not source.realtime:
             _skip_ticks(feed, attempt * length_default)  # resume an open-loop stream where it was cut
         while total is None or attempt < total:
@@ -224,7 +224,8 @@ def record(config: RecordConfig) -> RecordResult:
             if live is not None:
                 live.verdict = "kept" if outcome.kept else f"rejected: {outcome.reason}"
             if cfg.progress:
-                _progress(outcome, session, total, steps_done, time.perf_counter() - t_start, say)
+                _progress(outcome, session, total, steps_done, time.perf_counter() - t_start, say,
+                          attempt - first_attempt)  # fmt: skip
             if action == "quit":
                 ended_as = "quit"
                 break
@@ -422,12 +423,21 @@ def _write(path: Path, metadata: dict, rollout: Rollout, period_ns: int) -> None
                   final_desired_goal=rollout.final_desired_goal)  # fmt: skip
 
 
-def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float, say) -> None:
+def eta_text(done: int, left: int | None, elapsed: float) -> str:
+    """'ETA 1m05s' from this run's pace (attempts done in `elapsed` s); '' when unknown."""
+    if not done or left is None or elapsed <= 0:
+        return ""
+    s = int(round(elapsed / done * max(left, 0)))
+    return f"; ETA {s // 3600}h{s // 60 % 60:02d}m" if s >= 3600 else f"; ETA {s // 60}m{s % 60:02d}s"
+
+
+def _progress(o: Attempt, session: Session, total: int | None, steps: int, elapsed: float, say, done: int = 0) -> None:
     verdict = f"kept -> {o.file}" if o.kept else f"rejected ({o.reason})"
     rate = steps / elapsed if elapsed > 0 else 0.0
+    eta = eta_text(done, None if total is None else total - (o.attempt + 1), elapsed)
     say(
         f"record: episode {o.attempt + 1}/{total or '?'} {verdict}; kept {session.kept}, "
-        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time)"
+        f"rejected {session.rejected}; {rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time){eta}"
     )
 
 
