@@ -10,6 +10,7 @@ import signal
 import threading
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import pytest
 from test_sources import SHARED, leap_server, needs_shared
@@ -43,8 +44,10 @@ def session(folder) -> dict:
     return json.loads((folder / "session.json").read_text())
 
 
-def feed_fifo(path, commands, first_s: float, gap_s: float) -> threading.Thread:
-    """Write `commands` to the FIFO once the recorder opens it: the first after `first_s`, then one every `gap_s`."""
+def feed_fifo(path, commands, first_s: float, gap_s: float, after=None) -> threading.Thread:
+    """Write `commands` to the FIFO once the recorder opens it (and the file `after` exists, when given: the
+    session has started, so a loaded machine's slow start-up does not eat the delays): the first after
+    `first_s`, then one every `gap_s`."""
 
     def run():
         deadline = time.monotonic() + 60
@@ -57,6 +60,8 @@ def feed_fifo(path, commands, first_s: float, gap_s: float) -> threading.Thread:
                     return
                 time.sleep(0.05)
         with os.fdopen(fd, "w") as f:
+            while after is not None and not Path(after).exists() and time.monotonic() < deadline:
+                time.sleep(0.05)
             time.sleep(first_s)
             for cmd in commands:
                 f.write(cmd + "\n")
@@ -89,7 +94,8 @@ def test_fifo_controls_and_the_rrd_view(tmp_path):
     out, rrd, fifo = tmp_path / "s", tmp_path / "view.rrd", tmp_path / "controls"
     os.mkfifo(fifo)
     with leap_server(real_lines(14.0), speed=1.0) as url:
-        writer = feed_fifo(fifo, ["redo", "pause", "resume", "next", "quit"], first_s=1.5, gap_s=0.6)
+        writer = feed_fifo(fifo, ["redo", "pause", "resume", "next", "quit"], first_s=1.0, gap_s=0.6,
+                           after=out / "session.json")  # fmt: skip
         args = ["record", *COMMON, "--url", url, "--out", str(out), "--reset-s", "0.2", "--controls", str(fifo)]
         assert main([*args, "--display", f"rrd:{rrd}"]) == 0
         writer.join(timeout=10)
