@@ -382,9 +382,12 @@ class DemoWriter:
         # The demo channels end their chunk here, at the file's zstd level; the Foxglove channels (drawn
         # from them, ~4x their JSON) go in a chunk of their own at FOXGLOVE_ZSTD_LEVEL: on ~740 kB of text
         # level 15 takes ~85 ms, level 6 ~16 ms for 56 kB (level 3: 2 ms, 72 kB). mcap's writer has no
-        # public call to end a chunk.
-        with _zstd_level(ZSTD_LEVEL):
-            self._writer._Writer__finalize_chunk()
+        # public call to end a chunk: its private one is used when present (without it the Foxglove messages
+        # share the demo channels' chunk and level: the same file content, written slower).
+        finalize_chunk = getattr(self._writer, "_Writer__finalize_chunk", None)
+        if finalize_chunk is not None:
+            with _zstd_level(ZSTD_LEVEL):
+                finalize_chunk()
         for topic, payloads in foxglove.messages(times, obs, ag, dg).items():
             for t, payload in enumerate(payloads):
                 self._add(topic, t, payload)
