@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learner.config import TrainConfig
+from learner.config import AUTHORS_OPTIONS, TrainConfig, make_config, parse_override
 from learner.ddpg import DDPG, DDPGParams
 from learner.envs import EnvInfo, env_info, make_env
 from learner.selection import Route
@@ -164,6 +164,41 @@ def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -
     else:
         agent.load_policy_state_dict(state["agent"])
     return cfg, info, agent
+
+
+def train_config(
+    algo: str, env_id: str, out, *, preset: str = "paper", seed: int | None = None, demos: str | None = None,
+    epochs: int | None = None, sets=(), authors_options: bool = False, threads: int | None = None,
+    quiet: bool = False, resume: bool = False,
+) -> tuple[TrainConfig, frozenset[str]]:  # fmt: skip
+    """`sagail train`'s settings -> (its TrainConfig, the fields set on purpose, which a resume checks).
+
+    The one resolution `sagail train` and each `sagail sweep` trial use, so a trial is the run its printed
+    command line would make. `sets` are FIELD=VALUE texts (`--set`). A resumed run given no epochs (neither
+    `epochs` nor `--set epochs=`) keeps its own length from config.json.
+    """
+    overrides = dict(AUTHORS_OPTIONS) if authors_options else {}
+    overrides.update(parse_override(s) for s in sets)
+    overrides.update(algo=algo, env_id=env_id, out=str(out), seed=seed, demos=demos)
+    if epochs is not None:
+        overrides["epochs"] = epochs
+    elif resume and "epochs" not in overrides and (Path(out) / "config.json").exists():
+        overrides["epochs"] = json.loads((Path(out) / "config.json").read_text()).get("epochs")
+    if threads:
+        overrides["torch_threads"] = threads
+    if quiet:
+        overrides["progress"] = False
+    cfg = make_config(preset, **overrides)
+    return cfg, frozenset(k for k, v in overrides.items() if v is not None)
+
+
+def last_epoch(run_dir) -> int:
+    """The last epoch metrics.csv records (0 when there is none): what a restart continues after."""
+    path = Path(run_dir) / METRICS
+    if not path.exists():
+        return 0
+    rows = read_metrics(run_dir)
+    return int(rows[-1]["epoch"]) if rows else 0
 
 
 def _env_info(env_id: str) -> EnvInfo:

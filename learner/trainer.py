@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,12 +77,28 @@ class TrainResult:
         return float(self.metrics[-1]["success_rate"]) if self.metrics else float("nan")
 
 
-def train(config: TrainConfig, demos=None, resume: bool = False, stop_after_epoch: int | None = None, explicit=()):
+def train(
+    config: TrainConfig, demos=None, resume: bool = False, stop_after_epoch: int | None = None, explicit=(),
+    on_epoch: Callable[[dict], None] | None = None,
+):  # fmt: skip
     """Run (or resume) a training run into config.out; `demos` may be a list of Episodes instead of
     config.demos (a folder). `stop_after_epoch` ends the call early, as an interruption would. On resume
     the saved settings win; `explicit` names the fields the caller set on purpose (the command line's
-    --set, --seed), and one of those that differs from the saved run is refused rather than ignored."""
-    return Trainer(config, demos=demos, resume=resume, explicit=explicit).run(stop_after_epoch)
+    --set, --seed), and one of those that differs from the saved run is refused rather than ignored.
+    `on_epoch(row)` sees each metrics row once its epoch is stored (checkpoint and metrics.csv written), so a
+    caller that reports progress (`sagail sweep`) never shows an epoch a restart would lose."""
+    return Trainer(config, demos=demos, resume=resume, explicit=explicit).run(stop_after_epoch, on_epoch)
+
+
+def check_resumable(run_dir, given: TrainConfig, saved: TrainConfig, explicit=()) -> None:
+    """Refuse to continue `saved` (a run folder's settings) with `given` where a field the caller set on
+    purpose differs: the trainer on resume, and `sagail sweep` before it starts anything."""
+    for name in ("algo", "env_id", *sorted(set(explicit) - RESUME_MAY_CHANGE)):
+        if getattr(given, name) != getattr(saved, name):
+            raise ValueError(
+                f"cannot resume {run_dir}: it was trained with {name}={getattr(saved, name)!r}, "
+                f"not {getattr(given, name)!r} (a resumed run keeps its settings; start a new --out)"
+            )
 
 
 def _cpu_has_bf16() -> bool:
@@ -185,12 +202,7 @@ class Trainer:
     # -- setup ---------------------------------------------------------------------------------------
     def _resumed_config(self, given: TrainConfig, saved: dict, explicit=()) -> TrainConfig:
         cfg = TrainConfig.from_dict(saved)
-        for name in ("algo", "env_id", *sorted(set(explicit) - RESUME_MAY_CHANGE)):
-            if getattr(given, name) != getattr(cfg, name):
-                raise ValueError(
-                    f"cannot resume {self.run_dir}: it was trained with {name}={getattr(cfg, name)!r}, "
-                    f"not {getattr(given, name)!r} (a resumed run keeps its settings; start a new --out)"
-                )
+        check_resumable(self.run_dir, given, cfg, explicit)
         return dataclasses.replace(
             cfg, epochs=max(given.epochs, 1), progress=given.progress,
             torch_threads=given.torch_threads or cfg.torch_threads, env_workers=given.env_workers or cfg.env_workers,
@@ -225,7 +237,7 @@ class Trainer:
         self._update_normalizers(target, n)
 
     # -- Algorithm 1 ---------------------------------------------------------------------------------
-    def run(self, stop_after_epoch: int | None = None) -> TrainResult:
+    def run(self, stop_after_epoch: int | None = None, on_epoch: Callable[[dict], None] | None = None) -> TrainResult:
         cfg = self.cfg
         self.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write(self.run_dir / "config.json", (cfg.to_json() + "\n").encode())
@@ -244,6 +256,8 @@ class Trainer:
                 session_epochs += 1
                 self._save()
                 self._log_epoch(row)
+                if on_epoch is not None:
+                    on_epoch(dict(row))
                 if stop_after_epoch is not None and self.epoch >= stop_after_epoch:
                     break
         finally:

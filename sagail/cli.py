@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("sagail.train", "train DDPG+HER, DDPGfD+HER, Goal-GAIL or Goal-SAGAIL"),
     "evaluate": ("sagail.evaluate", "evaluate a trained run"),
     "compare": ("sagail.compare", "compare runs: learning curves and a table"),
+    "sweep": ("sagail.sweep", "a method x seed x setting grid on Ray (this machine or a cluster)"),
     "demo": ("sagail.demo", "the quickstart: the whole pipeline on embedded defaults"),
 }
 

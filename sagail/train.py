@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,22 +30,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from learner.config import AUTHORS_OPTIONS, make_config, parse_override
+    from learner.runs import train_config
     from learner.trainer import train
 
-    overrides = dict(AUTHORS_OPTIONS) if args.authors_options else {}
-    overrides.update(parse_override(s) for s in args.set)
-    overrides.update(algo=args.algo, env_id=args.env, out=args.out, seed=args.seed, demos=args.demos)
-    if args.epochs is not None:
-        overrides["epochs"] = args.epochs
-    elif args.resume and (Path(args.out) / "config.json").exists():  # keep the run's own length
-        overrides["epochs"] = json.loads((Path(args.out) / "config.json").read_text()).get("epochs")
-    if args.threads:
-        overrides["torch_threads"] = args.threads
-    if args.quiet:
-        overrides["progress"] = False
-    cfg = make_config(args.preset, **overrides)
-    explicit = {k for k, v in overrides.items() if v is not None}  # what the trainer checks on --resume
+    cfg, explicit = train_config(
+        args.algo, args.env, args.out, preset=args.preset, seed=args.seed, demos=args.demos, epochs=args.epochs,
+        sets=args.set, authors_options=args.authors_options, threads=args.threads, quiet=args.quiet,
+        resume=args.resume,
+    )  # fmt: skip
     result = train(cfg, resume=args.resume, explicit=explicit)
     if result.metrics:
         last = result.metrics[-1]
