@@ -189,8 +189,9 @@ def triage(spec: SweepSpec) -> tuple[list[Trial], list[Trial]]:
             if last_epoch(run_dir) >= cfg.epochs:
                 finished.append(trial)
                 continue
-            if not (run_dir / CHECKPOINT).exists():
+            if (run_dir / "metrics.csv").exists() and not (run_dir / CHECKPOINT).exists():
                 raise ValueError(f"{run_dir} holds a run without {CHECKPOINT}: it cannot be continued; move it away")
+            # config.json alone: a run stopped before its first epoch; it starts again from scratch
         elif (run_dir / CHECKPOINT).exists() or (run_dir / "metrics.csv").exists():
             raise ValueError(f"{run_dir} holds part of a run but no config.json; move it away")
         todo.append(trial)
@@ -346,8 +347,9 @@ class _Driver:
 
         self.board = ray.remote(num_cpus=0)(_Board).remote()
         task = ray.remote(max_calls=1)(_run_trial).options(
-            num_cpus=self.spec.cpus_per_run, num_gpus=self.spec.gpus_per_run, max_retries=0, scheduling_strategy="SPREAD"
-        )
+            num_cpus=self.spec.cpus_per_run, num_gpus=self.spec.gpus_per_run, max_retries=0,
+            scheduling_strategy="SPREAD",  # a cluster's runs over its nodes, not packed on the head
+        )  # fmt: skip
         queue = [(t, 0) for t in todo]
         limit = self.spec.max_concurrent or len(queue)
         last_write = 0.0

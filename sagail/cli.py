@@ -39,7 +39,11 @@ class Terminated(KeyboardInterrupt):
     it so), which leaves `kill` as the way to stop it, and it must not lose more than Ctrl-C does."""
 
 
+_sigterm = threading.Event()  # set on SIGTERM: a library may re-raise Terminated as a plain KeyboardInterrupt
+
+
 def _raise_terminated(signum, frame):
+    _sigterm.set()
     raise Terminated
 
 
@@ -69,12 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     debug = bool(getattr(args, "debug", False)) or os.environ.get("SAGAIL_DEBUG", "") not in ("", "0")
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
+    _sigterm.clear()
     try:
         return int(modules[args.command].run(args) or 0)
-    except Terminated:
-        print(f"sagail {args.command}: terminated (SIGTERM)", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ray's wait turns the Terminated it catches into a KeyboardInterrupt
+        if isinstance(exc, Terminated) or _sigterm.is_set():
+            print(f"sagail {args.command}: terminated (SIGTERM)", file=sys.stderr)
+            return 143
         print(f"sagail {args.command}: interrupted", file=sys.stderr)
         return 130
     except (UserError, ValueError, OSError) as exc:

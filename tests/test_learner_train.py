@@ -367,3 +367,19 @@ def test_a_validated_config_is_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.epochs = 3
     assert dataclasses.replace(cfg, epochs=3).epochs == 3 and cfg.epochs == 2
+
+
+def test_on_epoch_sees_each_row_once_it_is_stored(tmp_path):
+    """The hook `sagail sweep` reports progress through: one call an epoch, after checkpoint and metrics.csv
+    hold that epoch, with the row metrics.csv gets; a resumed run calls it for its new epochs only."""
+    from learner.runs import read_checkpoint, read_metrics
+
+    seen = []
+
+    def on_epoch(row):
+        assert read_checkpoint(tmp_path / "run")["epoch"] == row["epoch"] == len(read_metrics(tmp_path / "run"))
+        seen.append(row)
+
+    res = train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=1), on_epoch=on_epoch)
+    train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=2), resume=True, on_epoch=on_epoch)
+    assert [r["epoch"] for r in seen] == [1, 2] and seen[0] == res.metrics[0]

@@ -1,0 +1,256 @@
+"""`sagail sweep` on Ray with the smoke preset: the folders `sagail train` writes with equal metrics, a killed
+worker restarted from its checkpoint, an interrupted sweep continued without training an epoch twice, and
+the cluster path on two Ray nodes started on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import secrets
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from learner.demos import generate_demos  # noqa: E402
+from learner.runs import TIME_COLUMNS, read_metrics  # noqa: E402
+from learner.sweep import SweepSpec, plan, read_record, run_sweep, train_commands, triage  # noqa: E402
+from learner.toy_env import scripted_expert  # noqa: E402
+from sagail.cli import main  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = "PointReach-v0"
+RUN_FILES = {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png", "policies"}
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    from teleop.mcap_io import write_episode
+
+    d = tmp_path_factory.mktemp("demos")
+    for k, ep in enumerate(generate_demos(ENV, scripted_expert(ENV), 3, seed=1)):
+        write_episode(d / f"episode_{k:06d}.mcap", ep)
+    return d
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray for the in-process sweeps (run_sweep uses the Ray this process holds)."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    previous = signal.getsignal(signal.SIGTERM)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+    signal.signal(signal.SIGTERM, previous)
+    yield
+    ray.shutdown()
+
+
+def _spec(out, demos, **kw) -> SweepSpec:
+    kw = {"algos": ("goal-sagail", "ddpg-her"), "seeds": (0, 1), "env_id": ENV, "preset": "smoke", **kw}
+    return SweepSpec(out=str(out), demos=str(demos), **kw)
+
+
+def _rows(run_dir) -> list[dict]:
+    return [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in read_metrics(run_dir)]
+
+
+def _config(run_dir) -> dict:
+    cfg = json.loads((Path(run_dir) / "config.json").read_text())
+    cfg.pop("out")
+    return cfg
+
+
+def test_folder_names_grid_and_bad_specs(tmp_path, demo_dir):
+    spec = _spec(tmp_path / "g", demo_dir, grid=(("gail_mix", ("paper", "add")), ("c_comb", ("0.5",))))
+    names = [t.name for t in plan(spec.validate())]
+    assert names[:4] == ["goal-sagail-gail_mixpaper-c_comb0.5-s0", "ddpg-her-gail_mixpaper-c_comb0.5-s0",
+                         "goal-sagail-gail_mixadd-c_comb0.5-s0", "ddpg-her-gail_mixadd-c_comb0.5-s0"]  # fmt: skip
+    plain = [t.name for t in plan(_spec(tmp_path, demo_dir))]
+    assert len(names) == 8 and plain == ["goal-sagail-s0", "ddpg-her-s0", "goal-sagail-s1", "ddpg-her-s1"]
+    for bad, why in [
+        (dict(grid=(("seed", ("1",)),)), "has its own flag"),
+        (dict(grid=(("gail_mix", ("add",)),), sets=("gail_mix=paper",)), "both in --set and --grid"),
+        (dict(grid=(("no_such", ("1",)),)), "unknown config field"),
+        (dict(demos=None), "learns from demonstrations"),
+    ]:
+        kw = {"algos": ("goal-sagail",), "seeds": (0,), "out": str(tmp_path), "env_id": ENV, "demos": demo_dir, **bad}
+        with pytest.raises(ValueError, match=why):
+            SweepSpec(**kw).validate()
+    assert main(["sweep", "--algos", "goal-gail", "--seeds", "0", "--env", ENV, "--out", str(tmp_path / "x")]) == 2
+
+
+def test_a_2x2_sweep_writes_train_folders_with_train_metrics(local_ray, tmp_path, demo_dir, capsys):
+    """Every trial's folder is the one `sagail train` writes; a printed command line run by hand makes a folder
+    with the same config and metrics; a re-run skips everything; more seeds add runs, mismatching settings
+    are refused in one line naming the folder."""
+    spec = _spec(tmp_path / "sweep", demo_dir)
+    direct = _spec(tmp_path / "direct", demo_dir, algos=("goal-sagail",), seeds=(1,))
+    (line,), _ = train_commands(direct)
+    assert line.startswith("sagail train --algo goal-sagail --env PointReach-v0 --demos ") and "--resume" not in line
+    assert main(["sweep", *_cli(direct), "--print-commands"]) == 0 and capsys.readouterr().out.strip() == line
+    assert main(shlex.split(line)[1:]) == 0  # the run `sagail train` makes
+    assert triage(direct)[1] and not triage(direct)[0]  # a finished plain `sagail train` folder is skipped
+
+    res = run_sweep(spec)
+    assert res.failed == [] and {r.status for r in res.trials.values()} == {"finished"}
+    for t in plan(spec):
+        assert {p.name for p in Path(t.run_dir).iterdir()} == RUN_FILES
+    assert (tmp_path / "sweep" / "compare" / "summary.csv").exists() and len(res.compare_table) == 2
+    ours, theirs = tmp_path / "sweep" / "goal-sagail-s1", tmp_path / "direct" / "goal-sagail-s1"
+    assert _config(ours) == _config(theirs) and _rows(ours) == _rows(theirs) and len(_rows(ours)) == 2
+
+    mtimes = {t.name: (Path(t.run_dir) / "checkpoint.pt").stat().st_mtime_ns for t in plan(spec)}
+    again = run_sweep(spec)
+    assert {r.status for r in again.trials.values()} == {"skipped"}
+    more = _spec(tmp_path / "sweep", demo_dir, seeds=(0, 1, 2))
+    lines, finished = train_commands(more)
+    assert len(finished) == 4 and [shlex.split(x)[shlex.split(x).index("--out") + 1] for x in lines] == [
+        str(tmp_path / "sweep" / n) for n in ("goal-sagail-s2", "ddpg-her-s2")
+    ]
+    assert mtimes == {t.name: (Path(t.run_dir) / "checkpoint.pt").stat().st_mtime_ns for t in plan(spec)}
+    capsys.readouterr()
+    rc = main(["sweep", *_cli(spec), "--set", "gail_mix=add"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert f"cannot resume {tmp_path / 'sweep' / 'goal-sagail-s0'}: it was trained with gail_mix='paper'" in err
+
+
+def test_a_killed_worker_is_restarted_from_its_checkpoint(local_ray, tmp_path, demo_dir):
+    spec = _spec(tmp_path / "sweep", demo_dir, algos=("ddpg-her",), seeds=(3,), sets=("epochs=5", "n_cycles=16"))
+    pids, killed = {}, []
+
+    def on_event(ev):  # SIGKILL the worker once it has stored epoch 1 (as an OOM kill or a crash would)
+        if ev["kind"] == "start":
+            pids[ev["trial"]] = ev["pid"]
+        elif ev["kind"] == "epoch" and ev["attempt"] == 0 and not killed:
+            os.kill(pids[ev["trial"]], signal.SIGKILL)
+            killed.append(pids[ev["trial"]])
+
+    res = run_sweep(spec, on_event=on_event)
+    rec = res.trials["ddpg-her-s3"]
+    assert killed and rec.status == "finished" and len(rec.attempts) == 2, rec
+    assert "worker died" in rec.attempts[0]["outcome"] and rec.attempts[1]["pid"] != killed[0]
+    assert rec.attempts[1]["first_epoch"] >= 2  # continued from a checkpoint, not from scratch
+
+    from learner.runs import train_config
+    from learner.trainer import train
+
+    cfg, explicit = train_config("ddpg-her", ENV, tmp_path / "whole", preset="smoke", seed=3, sets=spec.sets,
+                                 threads=1, quiet=True)  # fmt: skip
+    train(cfg, explicit=explicit)
+    whole = _rows(tmp_path / "whole")
+    assert _rows(tmp_path / "sweep" / "ddpg-her-s3") == whole and len(whole) == 5
+
+
+def test_an_interrupted_sweep_continues_and_trains_nothing_twice(local_ray, tmp_path, demo_dir):
+    """SIGTERM to `sagail sweep`: exit 143 with one line; running it again resumes each unfinished run right
+    after its last stored epoch and skips the finished ones; a third run trains nothing."""
+    sets = ("epochs=6", "n_cycles=8")
+    spec = _spec(tmp_path / "sweep", demo_dir, algos=("ddpg-her", "goal-gail"), seeds=(0,), sets=sets)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RAY_USAGE_STATS_ENABLED": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "sagail.cli", "sweep", *_cli(spec)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.time() + 120
+    while time.time() < deadline and not any((Path(t.run_dir) / "metrics.csv").exists() for t in plan(spec)):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "sagail sweep: terminated (SIGTERM)"
+    stored = {t.name: len(read_metrics(t.run_dir)) if (Path(t.run_dir) / "metrics.csv").exists() else 0
+              for t in plan(spec)}  # fmt: skip
+    assert any(stored.values()) and not all(n == 6 for n in stored.values())
+
+    res = run_sweep(spec)
+    for name, n in stored.items():
+        rec = res.trials[name]
+        assert rec.status == ("skipped" if n == 6 else "finished") and rec.epoch == 6
+        if n < 6:
+            assert [a["first_epoch"] for a in rec.attempts] == [n + 1], (name, n, rec.attempts)
+    assert {r.status for r in run_sweep(spec).trials.values()} == {"skipped"}
+
+
+def _cli(spec: SweepSpec) -> list[str]:
+    argv = ["--algos", *spec.algos, "--seeds", *map(str, spec.seeds), "--env", spec.env_id, "--demos", spec.demos,
+            "--preset", spec.preset, "--out", spec.out]  # fmt: skip
+    for s in spec.sets:
+        argv += ["--set", s]
+    return argv
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_sweep_on_a_two_node_cluster_on_this_machine(tmp_path, demo_dir):
+    """A head and a second node, each `ray start` in its own process group with 1 CPU; `sagail sweep
+    --address` places the trials on both (sweep.json names each trial's node id), and every run finishes.
+    Teardown kills only the two process groups started here."""
+    ray_bin = str(Path(sys.executable).with_name("ray"))
+    port = _free_port()
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RAY_USAGE_STATS_ENABLED": "0",
+           "RAY_AUTH_TOKEN": secrets.token_hex(32)}  # fmt: skip
+    env.pop("RAY_ADDRESS", None)
+
+    def node(*extra):
+        common = ["--num-cpus=1", "--node-ip-address=127.0.0.1", "--block", "--disable-usage-stats",
+                  f"--dashboard-agent-listen-port={_free_port()}", f"--metrics-export-port={_free_port()}"]  # fmt: skip
+        log = open(tmp_path / f"node-{len(nodes)}.log", "w")
+        return subprocess.Popen([ray_bin, "start", *extra, *common], env=env, start_new_session=True,
+                                stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
+
+    nodes: list[subprocess.Popen] = []
+    try:
+        nodes.append(node("--head", f"--port={port}", "--include-dashboard=false"))
+        _wait_for(lambda: _gcs_up(port), 60, "the head node")
+        nodes.append(node(f"--address=127.0.0.1:{port}"))
+        spec = _spec(tmp_path / "sweep", demo_dir, seeds=(0, 1), sets=("epochs=3", "n_cycles=8"))
+        probe = (f"import ray, time; ray.init(address='127.0.0.1:{port}', logging_level='ERROR')\n"
+                 "alive = lambda: len([n for n in ray.nodes() if n['Alive']])\nt = time.time()\n"
+                 "while alive() < 2 and time.time() - t < 60: time.sleep(0.5)\nprint(alive())")  # fmt: skip
+        alive = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=120)
+        assert alive.stdout.strip().splitlines()[-1] == "2", alive.stderr[-2000:]
+        argv = [sys.executable, "-m", "sagail.cli", "sweep", *_cli(spec), "--address", f"127.0.0.1:{port}"]
+        proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        record = read_record(spec.out)["trials"]
+        assert {r["status"] for r in record.values()} == {"finished"} and len(record) == 4
+        assert len({r["attempts"][-1]["node_id"] for r in record.values()}) == 2  # both nodes ran trials
+        for name, r in record.items():
+            assert len(read_metrics(r["run_dir"])) == 3, name
+    finally:
+        for p in nodes:
+            _kill_group(p)
+
+
+def _gcs_up(port: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def _wait_for(cond, seconds: float, what: str) -> None:
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if cond():
+            return
+        time.sleep(0.3)
+    raise AssertionError(f"{what} did not come up in {seconds} s")
+
+
+def _kill_group(p: subprocess.Popen) -> None:
+    """Only what this test started: the `ray start` process group (its raylet, GCS and workers)."""
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    p.wait(timeout=30)
