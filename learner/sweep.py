@@ -32,6 +32,7 @@ import socket
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,6 +76,8 @@ class SweepSpec:
         if self.demos is None and any(Algo(a).imitation for a in self.algos):
             raise ValueError(f"{next(a for a in self.algos if Algo(a).imitation)} learns from demonstrations: "
                              "pass --demos DIR")  # fmt: skip
+        if self.demos is not None and not Path(self.demos).is_dir():
+            raise ValueError(f"demo folder {self.demos} does not exist")
         if self.cpus_per_run < 1 or self.gpus_per_run < 0 or self.max_retries < 0:
             raise ValueError("--cpus-per-run must be >= 1, --gpus-per-run and --max-retries >= 0")
         if self.max_concurrent is not None and self.max_concurrent < 1:
@@ -202,8 +205,9 @@ def triage(spec: SweepSpec) -> tuple[list[Trial], list[Trial]]:
 
 
 def _run_trial(spec: SweepSpec, trial: Trial, attempt: int, board) -> dict:
-    """A Ray task: one training run into its folder, progress rows to the board; stdout/stderr appended to
-    DIR/<trial>.log (beside the run folder, which stays what `sagail train` writes)."""
+    """A Ray task: one training run into its folder, progress rows to the board; stdout/stderr (and the
+    traceback of a failure) appended to DIR/<trial>.log, beside the run folder, which stays what `sagail
+    train` writes."""
     import contextlib
 
     import ray
@@ -223,7 +227,11 @@ def _run_trial(spec: SweepSpec, trial: Trial, attempt: int, board) -> dict:
     Path(spec.out).mkdir(parents=True, exist_ok=True)
     with open(Path(spec.out) / f"{trial.name}.log", "a") as log:
         with contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
-            result = train(cfg, resume=resume, explicit=explicit, on_epoch=on_epoch)
+            try:
+                result = train(cfg, resume=resume, explicit=explicit, on_epoch=on_epoch)
+            except Exception:  # the sweep reports one line; the log keeps the whole story
+                traceback.print_exc(file=log)
+                raise
     last = result.metrics[-1] if result.metrics else {}
     return {**where, **{k: last.get(k) for k in keep}, "epochs": cfg.epochs}
 
@@ -276,6 +284,9 @@ def run_sweep(spec: SweepSpec, on_event: Callable[[dict], None] | None = None, p
     import ray
 
     spec = spec.validate()
+    if spec.address:  # another node's worker starts in another folder: name the shared paths absolutely
+        spec = dataclasses.replace(spec, out=os.path.abspath(spec.out),
+                                   demos=spec.demos and os.path.abspath(spec.demos))  # fmt: skip
     todo, finished = triage(spec)
     out = Path(spec.out)
     out.mkdir(parents=True, exist_ok=True)

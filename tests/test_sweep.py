@@ -84,6 +84,8 @@ def test_folder_names_grid_and_bad_specs(tmp_path, demo_dir):
         with pytest.raises(ValueError, match=why):
             SweepSpec(**kw).validate()
     assert main(["sweep", "--algos", "goal-gail", "--seeds", "0", "--env", ENV, "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(ValueError, match="demo folder .* does not exist"):
+        _spec(tmp_path, tmp_path / "missing").validate()
 
 
 def test_a_2x2_sweep_writes_train_folders_with_train_metrics(local_ray, tmp_path, demo_dir, capsys):
@@ -120,6 +122,23 @@ def test_a_2x2_sweep_writes_train_folders_with_train_metrics(local_ray, tmp_path
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert f"cannot resume {tmp_path / 'sweep' / 'goal-sagail-s0'}: it was trained with gail_mix='paper'" in err
+
+
+def test_a_failing_run_is_one_line_naming_its_folder_and_the_others_finish(local_ray, tmp_path, demo_dir, capsys):
+    """A run whose training raises is not retried (a settings or data problem stays one); the sweep finishes the
+    others, records the error, and exits 2 with one line naming the run folder and sweep.json."""
+    empty = tmp_path / "no-demos"
+    empty.mkdir()
+    spec = _spec(tmp_path / "sweep", empty, algos=("goal-gail", "ddpg-her"), seeds=(0,), epochs=1)
+    rc = main(["sweep", *_cli(spec), "--epochs", "1"])
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert rc == 2 and last.startswith(
+        f"sagail sweep: error: 1 of 2 runs failed; {tmp_path / 'sweep' / 'goal-gail-s0'}: "
+    )
+    assert "holds no episodes" in last and last.endswith(f"(all: {tmp_path / 'sweep' / 'sweep.json'})")
+    trials = read_record(spec.out)["trials"]
+    assert trials["ddpg-her-s0"]["status"] == "finished" and trials["goal-gail-s0"]["status"] == "failed"
+    assert len(trials["goal-gail-s0"]["attempts"]) == 1 and "Traceback" not in last
 
 
 def test_a_killed_worker_is_restarted_from_its_checkpoint(local_ray, tmp_path, demo_dir):
@@ -182,7 +201,7 @@ def _cli(spec: SweepSpec) -> list[str]:
             "--preset", spec.preset, "--out", spec.out]  # fmt: skip
     for s in spec.sets:
         argv += ["--set", s]
-    return argv
+    return argv + (["--epochs", str(spec.epochs)] if spec.epochs is not None else [])
 
 
 def _free_port() -> int:
