@@ -273,3 +273,29 @@ def _kill_group(p: subprocess.Popen) -> None:
     except ProcessLookupError:
         pass
     p.wait(timeout=30)
+
+
+def test_the_progress_view_shows_every_run_in_flight():
+    """On a terminal: a table redrawn in place (trial, attempt, node, epoch, env steps, success, elapsed) of the
+    runs in flight; elsewhere a line an event."""
+    import io
+
+    from learner.sweep import ProgressView, TrialRecord
+
+    attempt = {"attempt": 0, "node_id": "abcdef123456", "hostname": "h", "pid": 7}
+    recs = {"goal-sagail-s0": TrialRecord("d/goal-sagail-s0", "running", 3, 10, 1200, 0.25, attempts=[attempt]),
+            "ddpg-her-s0": TrialRecord("d/ddpg-her-s0", "finished", 10, 10),
+            "ddpg-her-s1": TrialRecord("d/ddpg-her-s1", "pending", 0, 10)}  # fmt: skip
+    out = io.StringIO()
+    view = ProgressView(out, tty=True)
+    view.render(recs, {"goal-sagail-s0": time.time() - 65})
+    view.render(recs, {"goal-sagail-s0": time.time() - 66})
+    first, second = out.getvalue().split("\x1b[3F\x1b[J")  # the second drawing replaces the first's 3 lines
+    assert first == second.replace("1m06s", "1m05s")
+    head, row, foot = first.splitlines()
+    assert head.split() == ["trial", "try", "node", "epoch", "env", "steps", "success", "elapsed"]
+    assert row.split() == ["goal-sagail-s0", "1", "abcdef12", "3/10", "1200", "0.25", "1m05s"]
+    assert foot == "1 finished, 0 skipped, 0 failed, 1 waiting"
+    lines = io.StringIO()
+    ProgressView(lines, tty=False).event("goal-sagail-s0", recs["goal-sagail-s0"], {"kind": "epoch", "wall_time_s": 61})
+    assert lines.getvalue() == "goal-sagail-s0: epoch 3/10 env_steps 1200 success 0.25 (1m01s of training)\n"
