@@ -1,7 +1,8 @@
 """A run folder's files: config.json, metrics.csv, checkpoint.pt and the per-epoch policy snapshots.
 
 The trainer writes them and `evaluate`, `compare` and demo generation read them; their layout is known here
-only, so the training loop stays Algorithm 1 and readers need not import it.
+only, so the training loop stays Algorithm 1 and readers need not import it. `train_config` turns the command
+line's settings into a run's config, the one way `sagail train` and `sagail sweep` both do it.
 """
 
 from __future__ import annotations

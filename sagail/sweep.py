@@ -14,9 +14,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--algos", nargs="+", required=True, choices=ALGOS, metavar="ALGO", help=", ".join(ALGOS))
     p.add_argument("--seeds", nargs="+", type=int, required=True, metavar="SEED")
-    p.add_argument("--out", required=True, help="sweep folder: DIR/<algo>[-<field><value>...]-s<seed>/, DIR/compare/")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="sweep folder: DIR/<algo>[-<field><value>...]-s<seed>/, DIR/compare/")  # fmt: skip
     p.add_argument("--env", default="ShadowHandBlockRotateZ-v0", help="goal-env id (default: %(default)s)")
-    p.add_argument("--demos", help="folder of MCAP demo episodes (for the imitation algorithms)")
+    p.add_argument("--demos", metavar="DIR", help="folder of MCAP demo episodes (for the imitation algorithms)")
     p.add_argument("--preset", default="paper", choices=list(PRESETS), help="run size (default: paper)")
     p.add_argument("--epochs", type=int, help="as `sagail train --epochs` (default: the preset's)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
@@ -24,7 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2",
                    help="a config field to sweep over (repeatable; the runs are the cross product)")  # fmt: skip
     p.add_argument("--authors-options", action="store_true", help="as `sagail train --authors-options`")
-    p.add_argument("--address", help="join this Ray cluster (HEAD_IP:6379); default: a local Ray on this machine")
+    p.add_argument("--address", metavar="ADDR",
+                   help="join this Ray cluster (HEAD_IP:6379); default: a local Ray on this machine")  # fmt: skip
     p.add_argument("--cpus-per-run", type=int, default=1, help="Ray CPUs and torch threads a run (default 1)")
     p.add_argument("--gpus-per-run", type=float, default=0.0,
                    help="Ray GPUs a run holds (a run uses them with --set device=cuda or auto)")  # fmt: skip

@@ -383,3 +383,13 @@ def test_on_epoch_sees_each_row_once_it_is_stored(tmp_path):
     res = train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=1), on_epoch=on_epoch)
     train(_cfg(tmp_path, "run", algo="ddpg-her", epochs=2), resume=True, on_epoch=on_epoch)
     assert [r["epoch"] for r in seen] == [1, 2] and seen[0] == res.metrics[0]
+
+
+def test_resume_takes_its_length_from_epochs_or_set_epochs_else_keeps_its_own(tmp_path):
+    """`--resume` without a length keeps the run's own; `--epochs N` and `--set epochs=N` both extend it."""
+    out = str(tmp_path / "run")
+    base = ["train", "--algo", "ddpg-her", "--env", ENV, "--preset", "smoke", "--out", out, "--quiet"]
+    assert main([*base, "--epochs", "1"]) == 0
+    assert main([*base, "--resume"]) == 0 and len(_rows(tmp_path / "run")) == 1
+    assert main([*base, "--resume", "--set", "epochs=2"]) == 0 and len(_rows(tmp_path / "run")) == 2
+    assert main([*base, "--resume", "--epochs", "3"]) == 0 and len(_rows(tmp_path / "run")) == 3
