@@ -33,7 +33,7 @@ import numpy as np
 
 from shadowhand_env.files import atomic_write
 from shadowhand_env.joints import ACTUATOR_NAMES, JOINT_NAMES, N_JOINTS, actuators_to_joints
-from teleop.errors import SourceError, read_text_file
+from teleop.errors import SourceError
 from teleop.frames import JointFrame
 
 QUAT_KEYS = ("initial_quat", "goal_quat")
@@ -172,31 +172,78 @@ def _to_joints(values: np.ndarray, n_in_file: int) -> np.ndarray:
     return values if n_in_file == N_JOINTS else actuators_to_joints(values)
 
 
+# Bounds a frame must keep (one line naming the file and line otherwise): a joint range spans less than pi, so a
+# value beyond one full turn is not radians (degrees?); timestamps and indices stay exact as doubles.
+MAX_ABS_JOINT = 2 * math.pi
+MAX_ABS_INT = 2**53
+
+
+@dataclass
+class StreamIndex:
+    """What one pass over a joint-stream file learns without keeping its frames: how many, the episode table
+    (as `JointStream.episodes`), the layout and the rate. The `joints` source scans once, then reads lazily."""
+
+    path: str
+    frames: int
+    episodes: list[dict] | None
+    joints_in_file: int
+    fps: float
+
+
 def read_joint_stream(path) -> JointStream:
-    """Read a `.csv` or `.jsonl` joint stream (see the module docstring); SourceError on bad input."""
-    path = Path(path)
-    text = read_text_file(path)
-    first = text.lstrip()[:1]
-    if path.suffix.lower() in (".jsonl", ".ndjson", ".json") or first == "{":
-        stream = _read_jsonl(path, text)
-    else:
-        stream = _read_csv(path, text)
-    ts = stream.timestamp_us
-    if len(ts) == 0:
-        raise SourceError(f"{path}: no frames")
-    bad = np.flatnonzero(np.diff(ts) < 0)
-    if bad.size:
-        raise SourceError(f"{path}: timestamps go back at frame {int(bad[0]) + 1}")
-    if stream.episode is not None:
-        stream.episodes = _episode_table(path, stream.episode, stream.episodes or [])
+    """Read a `.csv` or `.jsonl` joint stream whole (see the module docstring); SourceError on bad input."""
+    parser = _Parser(path)
+    ts, vals, eps = [], [], []
+    for _, t, v, k in parser:
+        ts.append(t)
+        vals.append(v)
+        eps.append(k)
+    n_in = parser.n_in
+    positions = _to_joints(np.array(vals, dtype=float).reshape(-1, n_in), n_in)
+    episode = np.array(eps, dtype=np.int64) if parser.has_ep else None
+    stream = JointStream(str(path), np.array(ts, dtype=np.int64), positions, episode, None, n_in)
+    if episode is not None:
+        stream.episodes = _episode_table(path, episode, parser.episode_info())
     return stream
+
+
+def scan_joint_stream(path) -> StreamIndex:
+    """Validate a whole joint stream in one pass, in memory bounded by its episode count, not its length."""
+    parser = _Parser(path)
+    n, first, last = 0, None, None
+    runs: list[list[int]] = []  # [episode, start, length]
+    for _, t, _, k in parser:
+        first = t if first is None else first
+        last = t
+        if parser.has_ep:
+            if runs and runs[-1][0] == k:
+                runs[-1][2] += 1
+            else:
+                runs.append([k, n, 1])
+        n += 1
+    table = None
+    if parser.has_ep:
+        by_id = {int(e["episode"]): e for e in parser.episode_info()}
+        table = []
+        for k, s, length in runs:
+            rec = {"episode": k, "start": s, "length": length}
+            rec.update({key: v for key, v in by_id.get(k, {}).items() if key != "episode"})
+            table.append(rec)
+    span = float(last) - float(first)
+    fps = (n - 1) * 1e6 / span if n > 1 and span > 0 else 0.0
+    return StreamIndex(str(path), n, table, parser.n_in, fps)
+
+
+def iter_joint_frames(path):
+    """The frames of a joint stream one at a time (24 joints each), validated as `read_joint_stream` does."""
+    parser = _Parser(path)
+    for _, t, v, k in parser:
+        yield JointFrame(t, _to_joints(np.asarray(v, dtype=float), parser.n_in), k)
 
 
 def _episode_table(path, episode: np.ndarray, info: list[dict]) -> list[dict]:
     starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
     ids = episode[starts]
-    if len(set(ids.tolist())) != len(ids):
-        raise SourceError(f"{path}: the rows of an episode must be contiguous (episode {_first_dup(ids)})")
     by_id = {int(e["episode"]): e for e in info}
     ends = np.r_[starts[1:], len(episode)]
     table = []
@@ -207,66 +254,192 @@ def _episode_table(path, episode: np.ndarray, info: list[dict]) -> list[dict]:
     return table
 
 
-def _first_dup(ids) -> int:
-    seen = set()
-    for i in ids.tolist():
-        if i in seen:
-            return i
-        seen.add(i)
-    return -1
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _read_csv(path, text: str) -> JointStream:
-    rows = csv.reader(io.StringIO(text))
-    try:
-        header = [h.strip() for h in next(rows)]
-    except StopIteration:
-        raise SourceError(f"{path}: empty file") from None
-    if "timestamp_us" not in header:
-        raise SourceError(f"{path}: no timestamp_us column in the header")
-    col = {h: i for i, h in enumerate(header)}
-    names, n_in = _joint_layout(path, header)
-    jcols = [col[n] for n in names]
-    has_ep = "episode" in col
-    goal_cols = [c for c in GOAL_COLUMNS if c in col]
-    if goal_cols and not has_ep:
-        raise SourceError(f"{path}: goal columns ({goal_cols[0]}) need an episode column")
-    ts, vals, eps = [], [], []
-    info: dict[int, dict] = {}
-    ti = col["timestamp_us"]
-    for lineno, row in enumerate(rows, 2):
-        if not row or (len(row) == 1 and not row[0].strip()):
-            continue
-        if len(row) != len(header):
-            raise SourceError(f"{path}: line {lineno} has {len(row)} fields, the header {len(header)}")
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+class _Parser:
+    """One pass over a joint-stream file, line by line (never the whole text in memory): yields
+    (line number, timestamp_us, joint values in the file's layout, episode or None), each checked (types,
+    finite, bounded, time non-decreasing, episodes contiguous); the layout and the episode records are known
+    once a pass has started (`n_in`, `has_ep`) or ended (`episode_info`)."""
+
+    def __init__(self, path) -> None:
+        self.path = Path(path)
+        self.n_in: int = 0
+        self.has_ep = False
+        self._info: dict[int, dict] = {}
+        self._info_list: list[dict] = []
+        self._jsonl = False
+
+    def episode_info(self) -> list[dict]:
+        return self._info_list if self._jsonl else [dict(episode=k, **v) for k, v in self._info.items()]
+
+    def __iter__(self):
+        path = self.path
         try:
-            ts.append(int(row[ti]))
-            v = [float(row[c]) for c in jcols]
-        except ValueError as exc:
-            raise SourceError(f"{path}: line {lineno}: {exc}") from None
-        if not all(math.isfinite(x) for x in v):
-            raise SourceError(f"{path}: line {lineno}: non-finite joint value")
-        vals.append(v)
-        if has_ep:
+            f = open(path, encoding="utf-8", newline="")
+        except FileNotFoundError:
+            raise SourceError(f"{path}: no such file") from None
+        except OSError as exc:
+            raise SourceError(f"{path}: cannot read ({exc})") from None
+        with f:
             try:
-                k = int(row[col["episode"]])
-            except ValueError as exc:
-                raise SourceError(f"{path}: line {lineno}: bad episode index ({exc})") from None
-            eps.append(k)
-            if goal_cols:
-                rec = _goal_from_row(path, lineno, row, col, k)
-                if k in info and rec != info[k]:
-                    raise SourceError(f"{path}: line {lineno}: goal columns differ within episode {k}")
-                info.setdefault(k, rec)
-    positions = _to_joints(np.array(vals, dtype=float).reshape(-1, n_in), n_in)
-    return JointStream(
-        str(path),
-        np.array(ts, dtype=np.int64),
-        positions,
-        np.array(eps, dtype=np.int64) if has_ep else None,
-        [dict(episode=k, **v) for k, v in info.items()] if has_ep else None,
-        n_in,
-    )
+                first = ""
+                while not first:
+                    chunk = f.read(4096)
+                    if not chunk:
+                        break
+                    first = chunk.lstrip()[:1]
+                f.seek(0)
+                self._jsonl = path.suffix.lower() in (".jsonl", ".ndjson", ".json") or first == "{"
+                rows = self._jsonl_rows(f) if self._jsonl else self._csv_rows(f)
+                yield from self._checked(rows)
+            except UnicodeDecodeError as exc:
+                raise SourceError(f"{path}: cannot read ({exc})") from None
+
+    def _checked(self, rows):
+        path = self.path
+        last_t, last_k, seen, n = None, None, set(), 0
+        for lineno, t, v, k in rows:
+            if not _is_int(t) or abs(t) > MAX_ABS_INT:
+                raise SourceError(f"{path}: line {lineno}: timestamp_us {t!r} is not an integer within +-2^53")
+            if last_t is not None and t < last_t:
+                raise SourceError(f"{path}: line {lineno}: timestamps go back at frame {n} ({t} < {last_t})")
+            bad = next((i for i, x in enumerate(v) if not math.isfinite(x) or abs(x) > MAX_ABS_JOINT), None)
+            if bad is not None:
+                name = (JOINT_NAMES if self.n_in == N_JOINTS else ACTUATOR_NAMES)[bad]
+                what = "non-finite joint value" if not math.isfinite(v[bad]) else "joint value beyond one turn"
+                raise SourceError(f"{path}: line {lineno}: {what} {name}={v[bad]!r} (radians, |value| <= 2 pi)")
+            if k is not None and k != last_k:
+                if k in seen:
+                    raise SourceError(f"{path}: line {lineno}: the rows of an episode must be contiguous (episode {k})")
+                seen.add(k)
+            last_t, last_k, n = t, k, n + 1
+            yield lineno, t, v, k
+        if n == 0:
+            raise SourceError(f"{path}: no frames")
+
+    def _csv_rows(self, f):
+        path = self.path
+        rows = csv.reader(f)
+        try:
+            try:
+                header = [h.strip() for h in next(rows)]
+            except StopIteration:
+                raise SourceError(f"{path}: empty file") from None
+            if "timestamp_us" not in header:
+                raise SourceError(f"{path}: no timestamp_us column in the header")
+            col = {h: i for i, h in enumerate(header)}
+            names, self.n_in = _joint_layout(path, header)
+            jcols = [col[n] for n in names]
+            self.has_ep = has_ep = "episode" in col
+            goal_cols = [c for c in GOAL_COLUMNS if c in col]
+            if goal_cols and not has_ep:
+                raise SourceError(f"{path}: goal columns ({goal_cols[0]}) need an episode column")
+            ti, info = col["timestamp_us"], self._info
+            for row in rows:
+                lineno = rows.line_num
+                if not row or (len(row) == 1 and not row[0].strip()):
+                    continue
+                if len(row) != len(header):
+                    raise SourceError(f"{path}: line {lineno} has {len(row)} fields, the header {len(header)}")
+                try:
+                    t = int(row[ti])
+                    v = [float(row[c]) for c in jcols]
+                except ValueError as exc:
+                    raise SourceError(f"{path}: line {lineno}: {exc}") from None
+                k = None
+                if has_ep:
+                    try:
+                        k = int(row[col["episode"]])
+                    except ValueError as exc:
+                        raise SourceError(f"{path}: line {lineno}: bad episode index ({exc})") from None
+                    if goal_cols:
+                        rec = _goal_from_row(path, lineno, row, col, k)
+                        if k in info and rec != info[k]:
+                            raise SourceError(f"{path}: line {lineno}: goal columns differ within episode {k}")
+                        info.setdefault(k, rec)
+                yield lineno, t, v, k
+        except csv.Error as exc:
+            raise SourceError(f"{path}: line {rows.line_num}: not CSV ({exc})") from None
+
+    def _jsonl_rows(self, f):
+        path = self.path
+        names: list[str] = []
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line, parse_constant=_no_constant)
+            except (json.JSONDecodeError, ValueError, RecursionError) as exc:
+                col = f" column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else ""
+                msg = exc.msg if isinstance(exc, json.JSONDecodeError) else str(exc) or type(exc).__name__
+                raise SourceError(f"{path}: invalid JSON at line {lineno}{col}: {msg}") from None
+            if not isinstance(rec, dict):
+                raise SourceError(f"{path}: line {lineno} is not a JSON object")
+            if "episode_info" in rec:
+                self._info_list.append(_episode_info(path, lineno, rec["episode_info"]))
+                continue
+            joints = rec.get("joints")
+            if "timestamp_us" not in rec or not isinstance(joints, dict):
+                raise SourceError(f"{path}: line {lineno}: a frame needs timestamp_us and a joints object")
+            if not names:
+                names, self.n_in = _joint_layout(path, joints)
+                self.has_ep = "episode" in rec and rec["episode"] is not None
+            missing = next((n for n in names if n not in joints), None)
+            if missing is not None:
+                raise SourceError(f"{path}: line {lineno}: bad or missing joint value ({missing!r} missing)")
+            v = [joints[n] for n in names]
+            bad = next((n for n, x in zip(names, v, strict=True) if not _is_number(x)), None)
+            if bad is not None:
+                raise SourceError(f"{path}: line {lineno}: joint {bad} is {joints[bad]!r}, not a number")
+            k = rec.get("episode")
+            if (k is not None) != self.has_ep:
+                raise SourceError(f"{path}: line {lineno}: some frames carry an episode index and some do not")
+            if k is not None and (not _is_int(k) or abs(k) > MAX_ABS_INT):
+                raise SourceError(f"{path}: line {lineno}: episode {k!r} is not an integer")
+            try:
+                v = [float(x) for x in v]
+            except OverflowError:
+                raise SourceError(f"{path}: line {lineno}: a joint value overflows a double") from None
+            yield lineno, rec["timestamp_us"], v, k
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def _episode_info(path, lineno: int, e) -> dict:
+    """An `episode_info` record, checked: an integer episode, a seed an env can take, unit quaternions."""
+    if not isinstance(e, dict) or "episode" not in e:
+        raise SourceError(f"{path}: line {lineno}: episode_info needs an 'episode' index")
+    if not _is_int(e["episode"]) or abs(e["episode"]) > MAX_ABS_INT:
+        raise SourceError(f"{path}: line {lineno}: episode_info episode {e['episode']!r} is not an integer")
+    try:
+        _check_goal(e)
+    except ValueError as exc:
+        raise SourceError(f"{path}: line {lineno}: episode {e['episode']}: {exc}") from None
+    return e
+
+
+def _check_goal(rec: dict) -> None:
+    seed = rec.get("seed")
+    if seed is not None and (not _is_int(seed) or not 0 <= seed < 2**63):
+        raise ValueError(f"seed {seed!r} is not an integer in [0, 2^63)")
+    for key in QUAT_KEYS:
+        q = rec.get(key)
+        if q is None:
+            continue
+        if not isinstance(q, list) or len(q) != 4 or not all(_is_number(x) for x in q):
+            raise ValueError(f"{key} needs 4 numbers (w, x, y, z), got {q!r}")
+        norm = math.sqrt(sum(float(x) * float(x) for x in q)) if all(math.isfinite(x) for x in q) else math.nan
+        if not abs(norm - 1.0) < 1e-2:
+            raise ValueError(f"{key} {q} is not a unit quaternion")
 
 
 def _goal_from_row(path, lineno, row, col, k) -> dict:
@@ -280,54 +453,7 @@ def _goal_from_row(path, lineno, row, col, k) -> dict:
                 rec[key] = [float(c) for c in cells]
             elif any(cells):
                 raise ValueError(f"{key} needs all of w, x, y, z")
+        _check_goal(rec)
     except ValueError as exc:
         raise SourceError(f"{path}: line {lineno}: episode {k}: {exc}") from None
     return rec
-
-
-def _read_jsonl(path, text: str) -> JointStream:
-    ts, vals, eps, info = [], [], [], []
-    n_in = None
-    names: list[str] = []
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise SourceError(f"{path}: invalid JSON at line {lineno} column {exc.colno}: {exc.msg}") from None
-        if not isinstance(rec, dict):
-            raise SourceError(f"{path}: line {lineno} is not a JSON object")
-        if "episode_info" in rec:
-            e = rec["episode_info"]
-            if not isinstance(e, dict) or "episode" not in e:
-                raise SourceError(f"{path}: line {lineno}: episode_info needs an 'episode' index")
-            info.append(e)
-            continue
-        joints = rec.get("joints")
-        if "timestamp_us" not in rec or not isinstance(joints, dict):
-            raise SourceError(f"{path}: line {lineno}: a frame needs timestamp_us and a joints object")
-        if n_in is None:
-            names, n_in = _joint_layout(path, joints)
-        try:
-            v = [float(joints[n]) for n in names]
-            ts.append(int(rec["timestamp_us"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise SourceError(f"{path}: line {lineno}: bad or missing joint value ({exc})") from None
-        if not all(math.isfinite(x) for x in v):
-            raise SourceError(f"{path}: line {lineno}: non-finite joint value")
-        vals.append(v)
-        eps.append(rec.get("episode"))
-    has_ep = any(e is not None for e in eps)
-    if has_ep and not all(e is not None for e in eps):
-        raise SourceError(f"{path}: some frames carry an episode index and some do not")
-    if n_in is None:
-        raise SourceError(f"{path}: no frames")
-    return JointStream(
-        str(path),
-        np.array(ts, dtype=np.int64),
-        _to_joints(np.array(vals, dtype=float).reshape(-1, n_in), n_in),
-        np.array(eps, dtype=np.int64) if has_ep else None,
-        info if has_ep else None,
-        n_in,
-    )

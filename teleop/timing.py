@@ -11,6 +11,8 @@ Ticks continue while their time is <= the last frame's; then `next()` returns No
 Stats count what a reviewer of a demo wants to know: input rate, gaps (intervals > gap_us, and the ticks
 that fell in them), jitter (std of the intervals, and intervals off the median by more than half of it),
 frames never shown (several arrived within one tick), ticks that repeated a frame, out-of-order frames.
+The interval statistics are kept as a histogram of the integer intervals (`IntervalStats`): exact, and
+bounded in memory however long a recording runs.
 """
 
 from __future__ import annotations
@@ -101,6 +103,50 @@ def interpolate(a, b, time_us: int):
     return HandFrame(timestamp_us=int(time_us), hands=tuple(hands), frame_id=a.frame_id)
 
 
+class IntervalStats:
+    """Frame intervals (integer us) as counts per value: the median, the std and the count off the median
+    are exact while the stream has at most `max_bins` distinct intervals (a clocked stream has a handful, a
+    live one a few hundred); beyond that, values are merged into bins twice as wide (a quantised estimate),
+    so memory stays O(max_bins) instead of growing with every frame of a long recording."""
+
+    def __init__(self, max_bins: int = 4096) -> None:
+        self.counts: dict[int, int] = {}
+        self.width = 1  # bin width in us; a bin's key is its lower edge
+        self.max_bins = max_bins
+        self.n, self.total = 0, 0
+
+    def add(self, dt: int) -> None:
+        key = dt - dt % self.width
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.n += 1
+        self.total += dt
+        if len(self.counts) > self.max_bins:
+            self.width *= 2
+            merged: dict[int, int] = {}
+            for k, c in self.counts.items():
+                k2 = k - k % self.width
+                merged[k2] = merged.get(k2, 0) + c
+            self.counts = merged
+
+    def summary(self) -> tuple[float, int, float]:
+        """(std, intervals off the median by more than half of it, input fps), as over the full list."""
+        values = np.fromiter(self.counts, dtype=float, count=len(self.counts))
+        weights = np.fromiter(self.counts.values(), dtype=float, count=len(self.counts))
+        if self.width > 1:
+            values = values + (self.width - 1) / 2  # a merged bin's centre
+        order = np.argsort(values)
+        values, weights = values[order], weights[order]
+        cum = np.cumsum(weights)
+        lo = values[np.searchsorted(cum, (self.n - 1) // 2 + 1)]  # np.median's two middle values
+        hi = values[np.searchsorted(cum, self.n // 2 + 1)]
+        med = (lo + hi) / 2
+        mean = float(np.dot(values, weights) / self.n)
+        std = float(np.sqrt(np.dot(weights, (values - mean) ** 2) / self.n))
+        off = int(weights[np.abs(values - med) > 0.5 * med].sum())
+        fps = round(self.n * 1e6 / self.total, 2) if self.total > 0 else 0.0
+        return std, off, fps
+
+
 class Resampler:
     """Pulls frames from a source and hands out one `Tick` per control period (`next()` / iteration).
 
@@ -128,7 +174,7 @@ class Resampler:
         self._ended = False
         self._last_emitted = None
         self._prev_emitted = True
-        self._intervals: list[int] = []
+        self._intervals = IntervalStats()
         self.stats: dict = {
             "ticks": 0,
             "frames_in": 0,
@@ -156,7 +202,7 @@ class Resampler:
             self.stats["frames_in"] += 1
             if last is not None:
                 dt = f.timestamp_us - last.timestamp_us
-                self._intervals.append(dt)
+                self._intervals.add(int(dt))
                 if dt > self.gap_us:
                     self.stats["gaps"] += 1
                     self.stats["max_gap_us"] = max(self.stats["max_gap_us"], dt)
@@ -206,13 +252,11 @@ class Resampler:
         return dict(self.stats)
 
     def _finish_stats(self) -> None:
-        iv = np.asarray(self._intervals, dtype=float)
-        if iv.size:
-            med = float(np.median(iv))
-            self.stats["jitter_us"] = round(float(iv.std()), 1)
-            self.stats["jittery_intervals"] = int((np.abs(iv - med) > 0.5 * med).sum())
-            span = float(iv.sum())
-            self.stats["input_fps"] = round(iv.size * 1e6 / span, 2) if span > 0 else 0.0
+        if self._intervals.n:
+            std, off, fps = self._intervals.summary()
+            self.stats["jitter_us"] = round(std, 1)
+            self.stats["jittery_intervals"] = off
+            self.stats["input_fps"] = fps
 
     def __iter__(self):
         while (tick := self.next()) is not None:
