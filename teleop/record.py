@@ -10,7 +10,9 @@ control ticks), `teleop.session` (session.json), and this loop, which runs an ep
 Why it is shaped like this:
 - Reproducible: every episode's reset seed comes from the run seed through `SeedSequence(seed,
   spawn_key=(attempt,))`, so attempt k has the same seed whether the run was interrupted or not, and a
-  recording resumed after a kill writes the same files an uninterrupted one would. Message times come
+  recording of an open-loop source (a file, an open-loop generator) resumed after a kill writes the same
+  files an uninterrupted one would; the closed-loop teleoperator gets the same goals but, its state being
+  the process's, its own trajectories after the resume point (README, "Recording demos"). Message times come
   from the control step, and the settings stored in each file leave out the run-control options.
 - Nothing half-done survives a crash: each kept episode is written whole as `name.partial` and renamed;
   `session.json` is rewritten atomically after every episode, so Ctrl-C or a killed process loses only

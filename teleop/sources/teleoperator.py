@@ -13,7 +13,11 @@ a person rehearses a move in their head. Human imperfections are settings (`Tele
   human data, where kept demos cluster on short goal distances.
 
 It emits Leap hand frames (`mode="hand"`: the retargeter is on the path) or joint targets
-(`mode="joints"`). Randomness comes from the source's seeded generator only.
+(`mode="joints"`). Randomness comes from the source's seeded generator only: one stream across the
+episodes of a session, so a session resumed after a kill (a fresh operator) gives the same goals but other
+episodes than an uninterrupted one. Keying the stream by episode would change every recorded episode,
+the shipped teleop-z-200 set's included, and still leave the retargeter's filter and the planning copy's
+contact caches as process state; the README states the promise instead.
 """
 
 from __future__ import annotations
