@@ -128,6 +128,13 @@ def check_range(name: str, value, kind: type, lo: str, hi: str, optional: bool) 
         raise ValueError(f"{name}={value!r} is outside {lo}, {hi}")
 
 
+# The types of the settings that neither RANGES nor the choices in `validate` cover.
+_TYPES: dict[str, tuple[type, ...]] = {
+    "env_id": (str,), "out": (str,), "demos": (str, type(None)), "preset": (str,), "env_workers": (int,),
+    "require_final_success": (bool,), "progress": (bool,), "extra": (dict,),
+}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Immutable: values resolved when a run starts go into a copy (`dataclasses.replace`), so a config
@@ -213,6 +220,11 @@ class TrainConfig:
             check_choice(name, getattr(self, name), allowed)
         for name, (kind, lo, hi, optional) in RANGES.items():
             check_range(name, getattr(self, name), kind, lo, hi, optional)
+        for name, kinds in _TYPES.items():
+            value = getattr(self, name)
+            if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+                want = " or ".join("None" if k is type(None) else k.__name__ for k in kinds)
+                raise ValueError(f"{name}={value!r} must be {want}")
         if not 0 <= self.env_workers <= self.num_envs:
             raise ValueError(f"env_workers={self.env_workers} must be 0 to num_envs ({self.num_envs})")
         return self
@@ -225,11 +237,14 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
+        """A stored config (config.json, a checkpoint's), validated: anything malformed is one ValueError."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a run configuration is a JSON object, not a {type(d).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise ValueError(f"unknown config field(s): {', '.join(sorted(unknown))}")
-        return cls(**d)
+            raise ValueError(f"unknown config field(s): {', '.join(sorted(map(str, unknown)))}")
+        return cls(**d).validate()
 
 
 PRESETS: dict[str, dict] = {

@@ -17,6 +17,7 @@ import numpy as np
 from learner.envs import make_env
 from learner.rollout import seeded_episodes
 from learner.runs import build_policy
+from shadowhand_env.files import FolderLock
 
 
 @dataclass
@@ -55,11 +56,23 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
     source += f":trained-on-{cfg.env_id}" if info.env_id != cfg.env_id else ""
     out = Path(record) if record is not None else None
     settings = {"source": source, "env_id": info.env_id, "seed": seed}
+    lock = FolderLock(out) if out is not None else None
     if out is not None:
-        have = _own_output(out, settings)  # refuses a folder holding anything else before any env runs
-        out.mkdir(parents=True, exist_ok=True)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--record {out} exists and is not a directory")
+        lock.acquire()  # one writer per folder (creates it)
+        try:
+            have = _own_output(out, settings)  # refuses a folder holding anything else before any env runs
+        except BaseException:
+            lock.release()
+            raise
     n_envs = max(1, min(episodes, num_envs or cfg.num_envs))
-    envs = [make_env(info.env_id) for _ in range(n_envs)]
+    try:
+        envs = [make_env(info.env_id) for _ in range(n_envs)]
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
     try:
         for batch, i, ep_seed in seeded_episodes(envs, info.horizon, lambda o, ag, g: agent.act(o, g), rng,
                                                  episodes, info.family.success):  # fmt: skip
@@ -82,11 +95,13 @@ def evaluate_run(run_dir, episodes: int = 100, record: str | Path | None = None,
                 episode_return=float(batch.returns[i]),
                 goal_distance=float(info.family.distance(batch.ag[i, 0], batch.g[i, 0])),
             ))  # fmt: skip
+        if out is not None:
+            _write_session(out, attempts, settings, episodes)
     finally:
         for env in envs:
             env.close()
-    if out is not None:
-        _write_session(out, attempts, settings, episodes)
+        if lock is not None:
+            lock.release()
     return EvalResult(len(attempts), float(np.mean(successes)), float(np.mean(returns)), recorded)
 
 

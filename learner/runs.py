@@ -19,11 +19,13 @@ from learner.config import TrainConfig
 from learner.ddpg import DDPG, DDPGParams
 from learner.envs import EnvInfo, env_info, make_env
 from learner.selection import Route
-from shadowhand_env.files import atomic_path
+from shadowhand_env.files import atomic_path, atomic_write
 
 CHECKPOINT = "checkpoint.pt"
 SNAPSHOTS = "policies"  # policies/epoch-0012.pt: the policy after each epoch (to pick an expert by its success)
 METRICS = "metrics.csv"
+CONFIG = "config.json"
+RECORDS = "checksums.json"  # sha256 of config.json and metrics.csv, checked when `compare` reads them
 FORMAT = "goal-sagail-checkpoint/1"
 ROUTE_COLUMNS = [f"route_{r.name.lower()}" for r in Route]
 PHASE_COLUMNS = ("time_collect_s", "time_store_s", "time_disc_s", "time_policy_s", "time_eval_s")
@@ -41,6 +43,49 @@ discriminator updates, policy updates (HER sampling, GAIL reward, DDPG step) and
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be resumed from; reported, never silently restarted."""
+
+
+class RunRecordError(ValueError):
+    """config.json or metrics.csv edited or damaged since the trainer wrote it (one line)."""
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _read_records(run_dir: Path) -> dict:
+    try:
+        records = json.loads((run_dir / RECORDS).read_text())
+    except (OSError, ValueError):
+        return {}  # none (a run from before checksums) or unreadable: the files are read unchecked
+    return records if isinstance(records, dict) else {}
+
+
+def write_record(run_dir: Path, name: str, text: str) -> None:
+    """Write a run record (config.json, metrics.csv) and its sha256 into checksums.json. The checksums are
+    written first and accept the file's previous content too, so a run killed between the two writes still
+    checks; each file is atomic on its own."""
+    run_dir = Path(run_dir)
+    data = text.encode()
+    records = _read_records(run_dir)
+    previous = (run_dir / name).read_bytes() if (run_dir / name).exists() else None
+    accepted = [_sha256(data)] + ([_sha256(previous)] if previous is not None and previous != data else [])
+    records[name] = accepted
+    atomic_write(run_dir / RECORDS, json.dumps(records, indent=1) + "\n")
+    atomic_write(run_dir / name, data)
+
+
+def _checked_text(run_dir: Path, name: str) -> str:
+    """A run record's text, checked against checksums.json where the run has one."""
+    path = Path(run_dir) / name
+    data = path.read_bytes()
+    accepted = _read_records(Path(run_dir)).get(name)
+    if isinstance(accepted, list) and accepted and _sha256(data) not in accepted:
+        raise RunRecordError(f"{path} does not match its sha256 in {RECORDS} (edited or damaged since training)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise RunRecordError(f"{path} is not UTF-8 text (damaged)") from None
 
 
 def _to_torch(obj):
@@ -133,15 +178,28 @@ def _fmt(v):
 
 
 def read_metrics(run_dir) -> list[dict]:
-    with open(Path(run_dir) / METRICS, newline="") as f:
-        return list(csv.DictReader(f))
+    """metrics.csv's rows (checked against checksums.json); a malformed file is one RunRecordError line."""
+    path = Path(run_dir) / METRICS
+    rows = list(csv.DictReader(io.StringIO(_checked_text(run_dir, METRICS), newline="")))
+    missing = [c for c in ("epoch", "env_steps", "success_rate") if rows and c not in rows[0]]
+    if missing or any(None in r for r in rows):
+        raise RunRecordError(f"{path}: not a metrics table (columns {missing or 'beyond the header'})")
+    return rows
 
 
 def read_config(run_dir) -> TrainConfig:
-    path = Path(run_dir) / "config.json"
+    path = Path(run_dir) / CONFIG
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
-    return TrainConfig.from_dict(json.loads(path.read_text()))
+    try:
+        data = json.loads(_checked_text(run_dir, CONFIG))
+    except ValueError as exc:
+        if isinstance(exc, RunRecordError):
+            raise
+        raise RunRecordError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise RunRecordError(f"{path}: not a run configuration (a JSON {type(data).__name__})")
+    return TrainConfig.from_dict(data)
 
 
 def build_policy(run_dir, epoch: int | None = None, env_id: str | None = None) -> tuple[TrainConfig, EnvInfo, DDPG]:

@@ -42,6 +42,7 @@ from learner.plots import plot_learning_curve
 from learner.rollout import EpisodeBatch, concat_batches, seeded_batches
 from learner.runs import (
     CHECKPOINT,
+    CONFIG,
     FORMAT,
     METRICS,
     PHASE_COLUMNS,
@@ -51,10 +52,11 @@ from learner.runs import (
     metrics_csv,
     read_checkpoint,
     save_state,
+    write_record,
 )
 from learner.schedules import Schedule, expert_fraction
 from learner.selection import Route, select_for_expert
-from shadowhand_env.files import atomic_write
+from shadowhand_env.files import FolderLock
 
 # what a resumed run takes from the caller; every other setting comes from its checkpoint. `demos` is not
 # compared: the checkpoint holds the demos, and the same folder may be named by another path
@@ -227,10 +229,14 @@ class Trainer:
     # -- Algorithm 1 ---------------------------------------------------------------------------------
     def run(self, stop_after_epoch: int | None = None) -> TrainResult:
         cfg = self.cfg
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write(self.run_dir / "config.json", (cfg.to_json() + "\n").encode())
+        try:
+            lock = FolderLock(self.run_dir).acquire()  # one trainer per run folder
+        except BaseException:
+            self.close()
+            raise
         session_start, session_epochs = time.perf_counter(), 0
         try:
+            write_record(self.run_dir, CONFIG, cfg.to_json() + "\n")
             while self.epoch < cfg.epochs:
                 t0 = time.perf_counter()
                 row = self._epoch(session_start, session_epochs)
@@ -248,6 +254,7 @@ class Trainer:
                     break
         finally:
             self.close()
+            lock.release()
         return TrainResult(self.run_dir, self.metrics)
 
     def _epoch(self, session_start: float, session_epochs: int) -> dict:
@@ -387,7 +394,7 @@ class Trainer:
         snap = {"format": FORMAT, "config": self.cfg.to_dict(), "epoch": self.epoch,
                 "success_rate": self.last_success, "agent": self.agent.policy_state_dict()}  # fmt: skip
         save_state(snap, self.run_dir / SNAPSHOTS / f"epoch-{self.epoch:04d}.pt")
-        atomic_write(self.run_dir / METRICS, metrics_csv(self.metrics).encode())
+        write_record(self.run_dir, METRICS, metrics_csv(self.metrics))
         try:
             plot_learning_curve(self.metrics, self.run_dir / "learning_curve.png", self.cfg.algo)
         except Exception as exc:  # a plot must never kill a run

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from shadowhand_env.files import FolderLock
 from shadowhand_env.joints import joints_to_action
 from teleop.episodes import Episode, utc_now
 from teleop.errors import RecordError
@@ -127,9 +128,10 @@ def record(config: RecordConfig) -> RecordResult:
     cfg = config
     out = _check_config(cfg)
     source, env = _open(cfg)  # bad input fails here, before anything is created under --out
+    lock = FolderLock(out)
     try:
         _check_hold(cfg, env)
-        out.mkdir(parents=True, exist_ok=True)
+        lock.acquire()  # one writer per folder; the clean-up below is safe only under the lock
         session = load_session(cfg, out)
         clear_unfinished(out)
         run_info = start_run(session, cfg.resume)
@@ -137,6 +139,7 @@ def record(config: RecordConfig) -> RecordResult:
     except BaseException:
         source.close()
         env.close()
+        lock.release()
         raise
 
     period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
@@ -199,6 +202,7 @@ def record(config: RecordConfig) -> RecordResult:
         finally:
             source.close()
             env.close()
+            lock.release()
     return _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)
 
 

@@ -154,7 +154,8 @@ def test_train_read_only_is_one_line(tmp_path, monkeypatch):
     out = tmp_path / "run"
     rc, err = run_cli("train", "--algo", "ddpg-her", "--env", ENV, "--preset", "smoke", "--epochs", 1, "--out", out,
                       "--quiet")  # fmt: skip
-    assert rc == 2 and "Read-only file system" in one_line(err) and "config.json" in err
+    line = one_line(err)  # the first write: config.json's checksum (checksums.json), then config.json
+    assert rc == 2 and "Read-only file system" in line and ("config.json" in line or "checksums.json" in line)
     assert _no_partials(tmp_path)
 
 

@@ -40,7 +40,7 @@ def test_run_folder_contract(tmp_path, demos):
     res = train(_cfg(tmp_path, "run", algo="goal-sagail"), demos=demos)
     run = tmp_path / "run"
     files = {p.name for p in run.iterdir()}
-    assert files == {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png", "policies"}
+    assert files == {"config.json", "metrics.csv", "checksums.json", "checkpoint.pt", "learning_curve.png", "policies"}
     assert sorted(p.name for p in (run / "policies").iterdir()) == ["epoch-0001.pt", "epoch-0002.pt"]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["algo"] == "goal-sagail" and cfg["anneal_epochs"] == 2 and cfg["extra"]["n_demos"] == 4
