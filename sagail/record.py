@@ -15,7 +15,6 @@ DEFAULT_EPISODE_STEPS = 100  # the hand tasks' episode length
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--source",
-        required=True,
         metavar="NAME",
         help="hand source: leap-replay, leap-live, joints, synthetic",
     )
@@ -23,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--input", metavar="FILE", help="file of a file source (leap-replay, joints)")
     src.add_argument("--generator", metavar="NAME", help="synthetic generator")
     src.add_argument("--url", metavar="WS_URL", help="live service (default ws://127.0.0.1:6437/v6.json)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output dir: episode_*.mcap, session.json")
+    p.add_argument("--out", metavar="DIR", help="output dir: episode_*.mcap, session.json")
+    p.add_argument("--repair", metavar="DIR", help="rebuild DIR's missing or damaged session.json from its files")
     p.add_argument(
         "--episodes",
         type=int,
@@ -123,6 +123,11 @@ def run(args: argparse.Namespace) -> int:
     from teleop.record import RecordConfig, record
     from teleop.timing import CONTROL_RATE_HZ
 
+    if args.repair is not None:
+        return _repair(args.repair)
+    missing = [f"--{k}" for k in ("source", "out") if getattr(args, k) is None]
+    if missing:
+        raise UserError(f"the following arguments are required: {', '.join(missing)} (or --repair DIR)")
     episodes = args.episodes
     if episodes is None and args.input is None:
         episodes = 10  # generators and live sources are not a finite file
@@ -148,4 +153,19 @@ def run(args: argparse.Namespace) -> int:
         f"{rate:.0f} steps/s ({rate / CONTROL_RATE_HZ:.1f}x real time) -> {result.out_dir}",
         file=sys.stderr,
     )
+    return 0
+
+
+def _repair(folder: str) -> int:
+    from pathlib import Path
+
+    from shadowhand_env.files import FolderLock
+    from teleop.session import repair_session
+
+    if not Path(folder).is_dir():
+        raise UserError(f"--repair {folder}: not a directory")
+    with FolderLock(folder):
+        session = repair_session(folder)
+    print(f"record: rebuilt {folder}/session.json: {session.attempted} attempts, {session.kept} kept "
+          f"(resume with the same flags and --resume)", file=sys.stderr)  # fmt: skip
     return 0

@@ -4,7 +4,9 @@ after every attempt, so a killed recorder loses at most the episode in progress;
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -67,9 +69,13 @@ _ATTEMPT_FIELDS = frozenset(f.name for f in fields(Attempt)) - {"keys"}
 # Session keys in file order; the optional ones (None) are left out: an evaluated set has no runs,
 # statistics or version, and `incomplete_steps_at_end` appears once a stream ends mid-episode.
 _SESSION_KEYS = ("format", "version", "settings", "episodes_requested", "attempted", "kept", "rejected",
-                 "rejection_reasons", "stream_ended", "status", "source_stats", "feed_stats", "runs", "episodes",
-                 "incomplete_steps_at_end")  # fmt: skip
-_OPTIONAL = frozenset({"version", "stream_ended", "source_stats", "feed_stats", "runs", "incomplete_steps_at_end"})
+                 "rejection_reasons", "stream_ended", "status", "input", "source_stats", "feed_stats", "runs",
+                 "episodes", "incomplete_steps_at_end")  # fmt: skip
+_OPTIONAL = frozenset({"version", "stream_ended", "input", "source_stats", "feed_stats", "runs",
+                       "incomplete_steps_at_end"})  # fmt: skip
+# The JSON type of each session entry a resume relies on (a hand-edited or foreign file fails in one line).
+_SESSION_TYPES = {"settings": dict, "episodes": list, "attempted": int, "kept": int, "rejected": int,
+                  "rejection_reasons": dict, "runs": list, "status": str, "input": dict}  # fmt: skip
 
 
 @dataclass
@@ -93,6 +99,7 @@ class Session:
     feed_stats: dict | None = None
     runs: list[dict] | None = None
     incomplete_steps_at_end: int | None = None
+    input: dict | None = None  # {"file", "sha256"} of a file source's input: a resume refuses a changed file
 
     def add(self, attempt: Attempt, reason_key: str | None = None) -> None:
         """Count an attempt in; a rejected one under `reason_key` (default its reason)."""
@@ -164,11 +171,49 @@ def _episode_number(path: Path) -> int | None:
     return int(stem) if stem.isdigit() else None
 
 
+def file_sha256(path) -> str:
+    """sha256 of a file, read in chunks (an input file may be far larger than memory should hold)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _input_record(cfg: RecordConfig) -> dict | None:
+    from teleop.record_config import input_file
+
+    path = input_file(cfg)
+    if not path or not Path(path).is_file():
+        return None
+    return {"file": os.fspath(path), "sha256": file_sha256(path)}
+
+
 def new_session(cfg: RecordConfig) -> Session:
     from teleop.mcap_io import project_version
 
     return Session(settings=cfg.recording_settings(), episodes_requested=cfg.episodes, version=project_version(),
-                   stream_ended=False, source_stats={}, feed_stats={}, runs=[])  # fmt: skip
+                   stream_ended=False, source_stats={}, feed_stats={}, runs=[], input=_input_record(cfg))  # fmt: skip
+
+
+def _check_structure(path: Path, stored) -> None:
+    """A session file a resume can use: the recorder's format, entries of the right JSON types."""
+    if not isinstance(stored, dict) or stored.get("format") != SESSION_FORMAT:
+        raise RecordError(f"{path}: not a recording session file (`sagail record --repair` rebuilds one)")
+    for key, kind in _SESSION_TYPES.items():
+        value = stored.get(key)
+        if key in stored and (not isinstance(value, kind) or isinstance(value, bool)):
+            raise RecordError(f"{path}: {key} is a {type(value).__name__}, not a {kind.__name__} (damaged? "
+                              f"`sagail record --repair` rebuilds it)")  # fmt: skip
+    for i, e in enumerate(stored.get("episodes", [])):
+        if not isinstance(e, dict):
+            raise RecordError(f"{path}: episodes[{i}] is a {type(e).__name__}, not an object")
+        for key in ("attempt", "length", "seed", "success_steps", "max_hold_steps", "first_success_step"):
+            v = e.get(key)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool)):
+                raise RecordError(f"{path}: episodes[{i}].{key} is {v!r}, not an integer")
+        if e.get("file") is not None and not isinstance(e["file"], str):
+            raise RecordError(f"{path}: episodes[{i}].file is {e['file']!r}, not a file name")
 
 
 def load_session(cfg: RecordConfig, out: Path) -> Session:
@@ -180,14 +225,16 @@ def load_session(cfg: RecordConfig, out: Path) -> Session:
         return new_session(cfg)
     if not path.exists():
         if existing:
-            raise RecordError(f"{out} has episode files but no {SESSION_FILE}; cannot resume it")
+            raise RecordError(
+                f"{out} has episode files but no {SESSION_FILE}; `sagail record --repair {out}` rebuilds it"
+            )
         return new_session(cfg)
     try:
         stored = json.loads(path.read_text())
-    except ValueError as exc:
-        raise RecordError(f"{path}: not readable JSON ({exc})") from None
-    if not isinstance(stored, dict) or stored.get("format") != SESSION_FORMAT:
-        raise RecordError(f"{path}: not a recording session file")
+    except (ValueError, RecursionError) as exc:
+        why = str(exc) or type(exc).__name__
+        raise RecordError(f"{path}: not readable JSON ({why}; `sagail record --repair` rebuilds it)") from None
+    _check_structure(path, stored)
     session = Session.from_dict(stored)
     want = json.loads(json.dumps(cfg.recording_settings()))
     for key, value in want.items():
@@ -195,9 +242,21 @@ def load_session(cfg: RecordConfig, out: Path) -> Session:
             raise RecordError(
                 f"resume: {key} is {value!r} but the session in {out} was recorded with {session.settings.get(key)!r}"
             )
+    _check_input(cfg, session)
     _reconcile(session, out, existing)
     session.episodes_requested = cfg.episodes
     return session
+
+
+def _check_input(cfg: RecordConfig, session: Session) -> None:
+    """The input file a session was recorded from must be the one resumed from (its sha256); a session from
+    before the hash, or rebuilt by --repair, gets it now."""
+    now = _input_record(cfg)
+    stored = session.input
+    if now is not None and isinstance(stored, dict) and stored.get("sha256") not in (None, now["sha256"]):
+        raise RecordError(f"resume: {now['file']} has changed since the session was recorded (its sha256 differs)")
+    if now is not None:
+        session.input = now
 
 
 def _reconcile(session: Session, out: Path, existing: list[Path]) -> None:
@@ -248,3 +307,56 @@ def _reason_key(reason: str | None) -> str:
 
 def jsonable_stats(stats: dict) -> dict:
     return json.loads(json.dumps(stats, default=lambda v: v.item() if isinstance(v, np.generic) else str(v)))
+
+
+REPAIRED_REASON = "not known (session.json rebuilt from the kept files by --repair)"
+
+
+def repair_session(out) -> Session:
+    """`sagail record --repair DIR`: rebuild a missing or damaged session.json from the kept files' own
+    metadata (each carries its attempt, seed, counts and the recording settings), so `--resume` can go on.
+    The attempts without a file were rejected; their reasons are in no file and are counted as not known. A
+    damaged session.json is kept beside the new one as `session.json.damaged`."""
+    from teleop.mcap_io import load_episodes, project_version
+
+    out = Path(out)
+    if not out.is_dir():
+        raise RecordError(f"--repair {out}: not a directory")
+    path = out / SESSION_FILE
+    if path.exists():
+        try:
+            _check_structure(path, json.loads(path.read_text()))
+        except (RecordError, ValueError, RecursionError):
+            pass  # damaged: rebuilt below
+        else:
+            raise RecordError(f"{path} is intact; nothing to repair (--resume continues it)")
+    files = sorted(out.glob(EPISODE_GLOB))
+    if not files:
+        raise RecordError(f"--repair {out}: no episode files to rebuild {SESSION_FILE} from")
+    loaded = load_episodes(files)
+    if loaded.errors:
+        bad, why = loaded.errors[0]
+        raise RecordError(f"--repair: {bad} is not a readable demo ({why}); move it aside and repair again")
+    settings = [ep.metadata.get("settings") for ep in loaded.episodes]
+    if not all(isinstance(s, dict) for s in settings):
+        raise RecordError(f"--repair {out}: its files carry no recording settings (not a recorder's set)")
+    if any(s != settings[0] for s in settings):
+        raise RecordError(f"--repair {out}: its files were recorded with different settings")
+    adopted = Session(settings=settings[0])
+    _reconcile(adopted, out, files)
+    by_attempt = {a.attempt: a for a in adopted.episodes}
+    session = Session(settings=settings[0], version=project_version(), stream_ended=False, source_stats={},
+                      feed_stats={}, runs=[], status="repaired")  # fmt: skip
+    for k in range(max(by_attempt) + 1):
+        a = by_attempt.get(k) or Attempt(attempt=k, kept=False, reason=REPAIRED_REASON, keys=("attempt", "kept",
+                                                                                            "reason"))  # fmt: skip
+        session.add(a)
+    if path.exists():
+        damaged = path.with_name(SESSION_FILE + ".damaged")
+        n = 1
+        while damaged.exists():
+            n += 1
+            damaged = path.with_name(f"{SESSION_FILE}.damaged-{n}")
+        os.replace(path, damaged)
+    session.write(path)
+    return session

@@ -283,8 +283,9 @@ R.record(c)
 """
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 9, proc.stderr
+    # .lock: left by the killed writer, no longer held (the kernel released it)
     assert sorted(p.name for p in out.iterdir()) == [
-        "episode_000000.mcap", "episode_000001.mcap", "episode_000002.mcap.partial", "session.json"
+        ".lock", "episode_000000.mcap", "episode_000001.mcap", "episode_000002.mcap.partial", "session.json"
     ]  # fmt: skip
     session = json.loads((out / "session.json").read_text())
     assert (session["attempted"], session["kept"], session["status"]) == (3, 2, "recording")
