@@ -103,6 +103,11 @@ def _worker(conn, env_id: str, count: int) -> None:
         group.close()
 
 
+class EnvWorkerError(OSError):
+    """A worker process died (killed: out of memory, a signal) or failed to start: one line, exit 2 at the CLI
+    (the machine's doing, not a bug of the run), never a hang on a pipe nobody writes to any more."""
+
+
 class EnvPool:
     """`n` instances of `env_id` in `workers` spawned processes, contiguous blocks of them per worker."""
 
@@ -144,11 +149,22 @@ class EnvPool:
         view._active = k
         return view
 
+    def _died(self, w: int, doing: str) -> EnvWorkerError:
+        proc = self.procs[w]
+        proc.join(timeout=1)
+        code = proc.exitcode
+        how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit status {code}"
+        return EnvWorkerError(f"env worker {w} ({self.env_id}) died while {doing} ({how})")
+
     def _receive(self, w: int, doing: str):
+        conn, proc = self.conns[w], self.procs[w]
         try:
-            status, payload = self.conns[w].recv()
-        except (EOFError, OSError) as exc:
-            raise RuntimeError(f"env worker {w} ({self.env_id}) died while {doing}") from exc
+            while not conn.poll(1.0):  # a dead worker whose pipe stays open (a child holding it) must not hang us
+                if not proc.is_alive():
+                    raise self._died(w, doing)
+            status, payload = conn.recv()
+        except (EOFError, ConnectionError) as exc:
+            raise self._died(w, doing) from exc
         if status != "ok":
             raise RuntimeError(f"env worker {w} ({self.env_id}) failed while {doing}: {payload}")
         return payload
@@ -162,7 +178,7 @@ class EnvPool:
                 try:
                     conn.send((cmd, list(values[lo:hi])))
                 except OSError as exc:  # BrokenPipeError: the worker is gone
-                    raise RuntimeError(f"env worker {w} ({self.env_id}) died while {cmd}") from exc
+                    raise self._died(w, cmd) from exc
                 busy.append(w)
         return [item for w in busy for item in self._receive(w, cmd)]
 

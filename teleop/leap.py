@@ -207,6 +207,50 @@ def _hand(h: dict, pointables: list[dict]) -> Hand | None:
     )
 
 
+MAX_ABS_TIMESTAMP_US = 2**53  # beyond it a microsecond count is no longer exact as a double (and int64 is near)
+
+
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _bounded(v) -> bool:
+    """A finite number within +-2^53 (read with int(): a fractional timestamp is truncated, as it always was)."""
+    return _num(v) and math.isfinite(v) and abs(v) <= MAX_ABS_TIMESTAMP_US
+
+
+def frame_problem(d: dict) -> str | None:
+    """Why a frame dict cannot be parsed (a field of the wrong type: `hands` not a list, a null or text id,
+    a timestamp that is NaN or beyond 2^53 us), or None. NaN positions are not a problem here: such a hand
+    is dropped and counted, as documented. Called by the file parsers, which name the file and frame."""
+    ts = d.get("timestamp")
+    if ts is not None and not _bounded(ts):
+        return f"timestamp {ts!r} is not a number of microseconds within +-2^53"
+    if d.get("id") is not None and not _bounded(d["id"]):
+        return f"frame id {d['id']!r} is not an integer"
+    for key in ("hands", "pointables"):
+        items = d.get(key)
+        if items is None:
+            continue
+        if not isinstance(items, list):
+            return f"'{key}' is a {type(items).__name__}, not a list"
+        for j, item in enumerate(items):
+            if not isinstance(item, dict):
+                return f"{key}[{j}] is a {type(item).__name__}, not an object"
+            # the ids the parser reads with int(): a hand's, a pointable's type, and its id when it has no type
+            needed = ["id"] if key == "hands" else ["type"] if item.get("type") is not None else ["id"]
+            for k in needed:
+                if k in item and not _bounded(item[k]):  # absent: 0, as the parser reads it
+                    return f"{key}[{j}].{k} is {item[k]!r}, not an integer"
+            hand_id = item.get("handId")
+            if key == "pointables" and hand_id is not None and not _bounded(hand_id):
+                return f"{key}[{j}].handId is {hand_id!r}, not an integer"
+            if key == "hands" and "confidence" in item and item["confidence"] is not None:
+                if not _num(item["confidence"]):
+                    return f"{key}[{j}].confidence is {item['confidence']!r}, not a number"
+    return None
+
+
 def frame_from_dict(d: dict, keep_raw: bool = True) -> tuple[HandFrame, int]:
     """A protocol-6 frame dict -> (HandFrame, number of hands dropped for non-finite positions)."""
     pointables: dict[Any, list[dict]] = {}
@@ -341,6 +385,8 @@ def load_recording(path: str | Path, keep_raw: bool = True) -> LeapRecording:
         if exc.msg != "Extra data":
             raise _json_error(path, exc) from None
         return _parse_stream(path, text, keep_raw)
+    except RecursionError:
+        raise SourceError(f"{path}: JSON nested too deeply to be a Leap recording") from None
     if isinstance(doc, dict) and "frames" in doc:
         return _parse_playback(path, doc, keep_raw)
     if isinstance(doc, dict) and ("version" in doc or "hands" in doc or "timestamp" in doc):
@@ -358,8 +404,25 @@ def _finish(rec: LeapRecording) -> LeapRecording:
     return rec
 
 
+def _add_frame(rec: LeapRecording, where: str, d: dict, keep_raw: bool) -> None:
+    """Parse one frame dict into `rec`; a malformed one is a SourceError naming the file and the frame."""
+    why = frame_problem(d)
+    if why is None:
+        try:
+            frame, dropped = frame_from_dict(d, keep_raw)
+        except (TypeError, ValueError, AttributeError, OverflowError) as exc:  # a field frame_problem missed
+            why = f"malformed ({type(exc).__name__}: {(str(exc).splitlines() or [''])[0][:120]})"
+    if why is not None:
+        raise SourceError(f"{rec.path}: {where}: {why}")
+    rec.frames.append(frame)
+    rec.nan_hands += dropped
+    rec.nan_frames += dropped > 0
+
+
 def _parse_playback(path, doc: dict, keep_raw: bool) -> LeapRecording:
     meta = doc.get("metadata") or {}
+    if not isinstance(meta, dict):
+        raise SourceError(f"{path}: 'metadata' is a {type(meta).__name__}, not an object")
     frames_in = doc.get("frames")
     if not isinstance(frames_in, list):
         raise SourceError(f"{path}: 'frames' is not a list")
@@ -379,7 +442,7 @@ def _parse_playback(path, doc: dict, keep_raw: bool) -> LeapRecording:
         keys = frames_in[0]
         try:
             dicts = [_unpack(f, keys) for f in frames_in[1:]]
-        except (TypeError, ValueError, AttributeError) as exc:
+        except (TypeError, ValueError, AttributeError, RecursionError) as exc:
             raise SourceError(f"{path}: format 2 frame does not match its key structure ({exc})") from None
     else:
         dicts = frames_in
@@ -387,10 +450,7 @@ def _parse_playback(path, doc: dict, keep_raw: bool) -> LeapRecording:
     for i, d in enumerate(dicts):
         if not isinstance(d, dict):
             raise SourceError(f"{path}: frame {i} is not an object")
-        frame, dropped = frame_from_dict(d, keep_raw)
-        rec.frames.append(frame)
-        rec.nan_hands += dropped
-        rec.nan_frames += dropped > 0
+        _add_frame(rec, f"frame {i}", d, keep_raw)
     return _finish(rec)
 
 
@@ -418,14 +478,11 @@ def _parse_stream(path, text: str, keep_raw: bool) -> LeapRecording:
             d = parse_stream_message(line)
         except json.JSONDecodeError as exc:
             raise _json_error(path, exc, lineno - 1) from None
-        except ValueError as exc:
-            raise SourceError(f"{path}: line {lineno}: {exc}") from None
+        except (ValueError, RecursionError) as exc:
+            raise SourceError(f"{path}: line {lineno}: {exc or type(exc).__name__}") from None
         if d is None:
             continue
-        frame, dropped = frame_from_dict(d, keep_raw)
-        rec.frames.append(frame)
-        rec.nan_hands += dropped
-        rec.nan_frames += dropped > 0
+        _add_frame(rec, f"line {lineno} (frame {len(rec.frames)})", d, keep_raw)
     return _finish(rec)
 
 

@@ -448,7 +448,11 @@ def replay(
         tmp = partial_path(out)
         rec.save(tmp, default_blueprint=bp)
     elif spawn:
-        rec.spawn(default_blueprint=bp)
+        try:
+            rec.spawn(default_blueprint=bp)
+        except (RuntimeError, OSError) as exc:  # no viewer binary on PATH, or it cannot start (no display)
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ValueError(f"cannot start the rerun viewer ({msg}); use --save FILE.rrd") from None
     ok = False
     try:
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
