@@ -7,7 +7,7 @@ but session.json's list of attempts).
     python benchmarks/memory.py --file-mb 50 --skip-synthetic
 
 The file part runs `sagail record` in a subprocess and reads its peak RSS (`resource.getrusage` of the
-children); the synthetic part records in this process and samples RSS (psutil) after every episode.
+children); the synthetic part records in this process and samples RSS after every episode.
 Prints one JSON object on stdout (progress on stderr).
 """
 
@@ -72,18 +72,25 @@ def file_peak(megabytes: float, episodes: int, tmp: Path) -> dict:
             "wall_s": round(wall, 1)}  # fmt: skip
 
 
-def synthetic_slope(episodes: int, generator: str, length: int, tmp: Path) -> dict:
-    import psutil
+def rss_mb() -> float:
+    """This process's resident memory now (psutil where installed, else /proc on Linux)."""
+    try:
+        import psutil
+    except ImportError:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    return psutil.Process().memory_info().rss / 2**20
 
+
+def synthetic_slope(episodes: int, generator: str, length: int, tmp: Path) -> dict:
     import teleop.record as rec_mod
     from teleop.record import RecordConfig, record
 
-    proc = psutil.Process()
     samples: list[float] = []
     progress = rec_mod._progress
 
     def sample(o, session, total, steps, elapsed):
-        samples.append(proc.memory_info().rss / 2**20)
+        samples.append(rss_mb())
         if len(samples) % 50 == 0:
             progress(o, session, total, steps, elapsed)
 
