@@ -44,7 +44,7 @@ import numpy as np
 from shadowhand_env.files import atomic_path, atomic_write
 from shadowhand_env.goals import position_distance, rotation_distance
 from teleop.episodes import Episode
-from teleop.session import SESSION_FILE, Session
+from teleop.session import SESSION_FILE, Session, check_structure
 
 N_BINS = 12
 GOAL_DISTANCE_BIN_EDGES = np.linspace(0.0, np.pi, N_BINS + 1)  # rotation: 15° bins over [0, π]
@@ -296,8 +296,10 @@ def _load_session(folder: Path) -> Session | None:
     if not path.is_file():
         return None
     try:
-        return Session.from_dict(json.loads(path.read_text()))
-    except (OSError, ValueError) as exc:
+        stored = json.loads(path.read_text())
+        check_structure(path, stored, need_format=False)
+        return Session.from_dict(stored)
+    except (OSError, ValueError, RecursionError) as exc:
         print(f"analyze: {path}: unreadable session file ({exc}); ignored", file=sys.stderr)
         return None
 

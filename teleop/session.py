@@ -196,9 +196,10 @@ def new_session(cfg: RecordConfig) -> Session:
                    stream_ended=False, source_stats={}, feed_stats={}, runs=[], input=_input_record(cfg))  # fmt: skip
 
 
-def _check_structure(path: Path, stored) -> None:
-    """A session file a resume can use: the recorder's format, entries of the right JSON types."""
-    if not isinstance(stored, dict) or stored.get("format") != SESSION_FORMAT:
+def check_structure(path: Path, stored, need_format: bool = True) -> None:
+    """A session file a resume (or the analysis) can use: the recorder's format, entries of the right JSON
+    types; RecordError in one line otherwise. The analysis also takes hand-made files without `format`."""
+    if not isinstance(stored, dict) or (need_format and stored.get("format") != SESSION_FORMAT):
         raise RecordError(f"{path}: not a recording session file (`sagail record --repair` rebuilds one)")
     for key, kind in _SESSION_TYPES.items():
         value = stored.get(key)
@@ -214,6 +215,15 @@ def _check_structure(path: Path, stored) -> None:
                 raise RecordError(f"{path}: episodes[{i}].{key} is {v!r}, not an integer")
         if e.get("file") is not None and not isinstance(e["file"], str):
             raise RecordError(f"{path}: episodes[{i}].file is {e['file']!r}, not a file name")
+        for key in ("goal_distance", "episode_return"):
+            v = e.get(key)
+            if v is not None and (not isinstance(v, (int, float)) or isinstance(v, bool)):
+                raise RecordError(f"{path}: episodes[{i}].{key} is {v!r}, not a number")
+        if "kept" in e and not isinstance(e["kept"], bool):
+            raise RecordError(f"{path}: episodes[{i}].kept is {e['kept']!r}, not true or false")
+    if isinstance(stored.get("rejection_reasons"), dict):
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in stored["rejection_reasons"].values()):
+            raise RecordError(f"{path}: rejection_reasons holds a count that is not an integer")
 
 
 def load_session(cfg: RecordConfig, out: Path) -> Session:
@@ -234,7 +244,7 @@ def load_session(cfg: RecordConfig, out: Path) -> Session:
     except (ValueError, RecursionError) as exc:
         why = str(exc) or type(exc).__name__
         raise RecordError(f"{path}: not readable JSON ({why}; `sagail record --repair` rebuilds it)") from None
-    _check_structure(path, stored)
+    check_structure(path, stored)
     session = Session.from_dict(stored)
     want = json.loads(json.dumps(cfg.recording_settings()))
     for key, value in want.items():
@@ -325,7 +335,7 @@ def repair_session(out) -> Session:
     path = out / SESSION_FILE
     if path.exists():
         try:
-            _check_structure(path, json.loads(path.read_text()))
+            check_structure(path, json.loads(path.read_text()))
         except (RecordError, ValueError, RecursionError):
             pass  # damaged: rebuilt below
         else:

@@ -206,3 +206,21 @@ def test_malformed_run_records_are_one_line(tmp_path, run_dir):
     (run / "metrics.csv").write_text("a,b\n1,2,3\n")
     rc, err = run_cli("compare", run, "--out", tmp_path / "c")
     assert rc == 2 and "not a metrics table" in one_line(err)
+
+
+@pytest.mark.parametrize(
+    "bad", ["[1]", '{"episodes": 5}', '{"episodes": [{"goal_distance": "x", "kept": true}]}', '{"attempted": []}']
+)
+def test_analyze_ignores_a_structurally_wrong_session_json_with_a_warning(tmp_path, bad):
+    import contextlib
+    import io
+
+    from sagail.cli import main
+
+    out = _recorded(tmp_path, episodes=2)
+    (out / "session.json").write_text(bad)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["analyze", str(out), "--out", str(tmp_path / "a"), "--no-plot"])
+    assert rc == 0 and "unreadable session file" in err.getvalue() and "Traceback" not in err.getvalue()
+    assert "session" not in json.loads((tmp_path / "a" / "summary.json").read_text())
