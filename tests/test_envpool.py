@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from learner.config import make_config
-from learner.envpool import EnvPool, make_env_group
+from learner.envpool import EnvPool, EnvWorkerError, make_env_group
 from learner.rollout import rollout_episodes, seeded_batches
 from learner.runs import TIME_COLUMNS
 from learner.toy_env import scripted_expert
@@ -60,7 +60,9 @@ def test_pool_errors_are_one_line():
     try:
         pool.procs[1].terminate()
         pool.procs[1].join()
-        with pytest.raises(RuntimeError, match=r"env worker 1 \(PointReach-v0\) died while reset"):
+        with pytest.raises(
+            EnvWorkerError, match=r"env worker 1 \(PointReach-v0\) died while reset \(killed by signal 15\)"
+        ):
             rollout_episodes(pool, 20, scripted_expert(ENV), [1, 2])
     finally:
         pool.close()
