@@ -17,7 +17,10 @@ JSON lines (`.jsonl`, `.ndjson`): one object a line, either a frame
     {"episode_info": {"episode": 0, "seed": 3, "initial_quat": [w, x, y, z], "goal_quat": [w, x, y, z]}}
 
 Floats are written with `repr` (the shortest text that reads back to the same double), so a file read back
-is bit-exact. The writer is atomic: a temporary file in the same folder, renamed when complete.
+is bit-exact. The writer is atomic: a temporary file in the same folder, renamed when complete. The readers
+go line by line: `scan_joint_stream` validates a file keeping only its episode table and `iter_joint_frames`
+yields its frames (the `joints` source uses both, so memory does not grow with the file);
+`read_joint_stream` returns it whole as arrays.
 """
 
 from __future__ import annotations
