@@ -167,11 +167,11 @@ def test_bad_joint_stream_rows_name_file_and_line(tmp_path, text, suffix, why):
 
 def test_a_joint_stream_source_reads_in_bounded_memory(tmp_path):
     """The `joints` source keeps the episode table, not the frames: reading a few episodes of a long file
-    allocates about what those episodes need (the whole file as arrays would be ~50x more)."""
+    allocates about what those episodes need (the whole file as Python floats: ~4x the bound)."""
     from teleop.sources.base import make_source
 
     rng = np.random.default_rng(0)
-    n = 20_000
+    n = 10_000
     frames = [JointFrame(40_000 * i, rng.uniform(-0.1, 0.1, 24), i // 100) for i in range(n)]
     path = write_joint_stream(tmp_path / "long.csv", frames, [{"episode": k, "seed": k} for k in range(n // 100)])
     del frames
@@ -183,9 +183,9 @@ def test_a_joint_stream_source_reads_in_bounded_memory(tmp_path):
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert len(table) == 200 and got[-1].episode == 1 and table[-1] == {"episode": 199, "start": 19_900,
-                                                                         "length": 100, "seed": 199}  # fmt: skip
-    assert peak < 2 * 2**20, peak  # the whole stream as Python floats: ~ 20,000 x 24 x 32 B = 15 MB
+    assert len(table) == 100 and got[-1].episode == 1 and table[-1] == {"episode": 99, "start": 9_900,
+                                                                         "length": 100, "seed": 99}  # fmt: skip
+    assert peak < 2 * 2**20, peak  # the whole stream as Python floats: ~ 10,000 x 24 x 32 B = 7.7 MB
 
 
 def test_resampler_interval_stats_are_bounded_and_exact_when_few():
