@@ -10,7 +10,9 @@ control ticks), `teleop.session` (session.json), and this loop, which runs an ep
 Why it is shaped like this:
 - Reproducible: every episode's reset seed comes from the run seed through `SeedSequence(seed,
   spawn_key=(attempt,))`, so attempt k has the same seed whether the run was interrupted or not, and a
-  recording resumed after a kill writes the same files an uninterrupted one would. Message times come
+  recording of an open-loop source (a file, an open-loop generator) resumed after a kill writes the same
+  files an uninterrupted one would; the closed-loop teleoperator gets the same goals but, its state being
+  the process's, its own trajectories after the resume point (README, "Recording demos"). Message times come
   from the control step, and the settings stored in each file leave out the run-control options.
 - Nothing half-done survives a crash: each kept episode is written whole as `name.partial` and renamed;
   `session.json` is rewritten atomically after every episode, so Ctrl-C or a killed process loses only
@@ -31,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from shadowhand_env.files import FolderLock
 from shadowhand_env.joints import joints_to_action
 from teleop.episodes import Episode, utc_now
 from teleop.errors import RecordError
@@ -131,9 +134,10 @@ def record(config: RecordConfig) -> RecordResult:
     cfg = config
     out = _check_config(cfg)
     source, env, live = _open(cfg)  # bad input fails here, before anything is created under --out
+    lock = FolderLock(out)
     try:
         _check_hold(cfg, env)
-        out.mkdir(parents=True, exist_ok=True)
+        lock.acquire()  # one writer per folder; the clean-up below is safe only under the lock
         session = load_session(cfg, out)
         clear_unfinished(out)
         run_info = start_run(session, cfg.resume)
@@ -143,6 +147,7 @@ def record(config: RecordConfig) -> RecordResult:
             live.close(keep_view=False)
         source.close()
         env.close()
+        lock.release()
         raise
 
     period_ns = int(round(float(getattr(env.unwrapped, "dt", CONTROL_PERIOD_S)) * 1e9))
@@ -249,6 +254,7 @@ def record(config: RecordConfig) -> RecordResult:
             finally:
                 source.close()
                 env.close()
+                lock.release()
     if stop_error is not None:
         raise stop_error
     result = _result(cfg, out, session, kept_paths, steps_done, time.perf_counter() - t_start)

@@ -143,7 +143,7 @@ def replay(
             sink = Sink(display, APP_ID, rid, blueprint([it.name for it in group], camera))
             roots += [log_episode(sink.rec, it, joints=names, camera=camera, camera_size=camera_size) for it in group]
             ok = True
-        except RuntimeError as exc:
+        except (RuntimeError, OSError) as exc:
             if display.mode == "spawn":  # no display, no viewer binary: say what to do instead
                 msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 raise ValueError(f"cannot reach the rerun viewer ({msg}); use --save FILE.rrd") from None
