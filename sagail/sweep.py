@@ -13,7 +13,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from learner.config import ALGOS, PRESETS
 
     p.add_argument("--algos", nargs="+", required=True, choices=ALGOS, metavar="ALGO", help=", ".join(ALGOS))
-    p.add_argument("--seeds", nargs="+", type=int, required=True, metavar="SEED")
+    p.add_argument("--seeds", nargs="+", type=int, required=True, metavar="SEED",
+                   help="one run per algorithm (and grid point) per seed")  # fmt: skip
     p.add_argument("--out", required=True, metavar="DIR",
                    help="sweep folder: DIR/<algo>[-<field><value>...]-s<seed>/, DIR/compare/")  # fmt: skip
     p.add_argument("--env", default="ShadowHandBlockRotateZ-v0", help="goal-env id (default: %(default)s)")

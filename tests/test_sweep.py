@@ -28,7 +28,7 @@ from sagail.cli import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "PointReach-v0"
-RUN_FILES = {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png", "policies"}
+RUN_FILES = {"config.json", "metrics.csv", "checkpoint.pt", "learning_curve.png", "policies", "checksums.json"}
 
 
 @pytest.fixture(scope="module")
