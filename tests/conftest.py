@@ -33,6 +33,12 @@ def window_means():
 
 
 @pytest.fixture(scope="session")
+def ship_records():
+    """scripts/ship_records.py as a module."""
+    return _script_module(ROOT / "scripts" / "ship_records.py")
+
+
+@pytest.fixture(scope="session")
 def learnability_probe():
     """benchmarks/learnability_probe.py as a module."""
     return _script_module(ROOT / "benchmarks" / "learnability_probe.py")
