@@ -89,6 +89,7 @@ def summarize(groups) -> list[dict]:
             "best_mean": float(mean.max()), "steps_to_0.5": int(grid[reach[0]]) if len(reach) else None,
             "at_25%": float(np.interp(0.25 * grid[-1], grid, mean)),
             "at_50%": float(np.interp(0.5 * grid[-1], grid, mean)),
+            "at_75%": float(np.interp(0.75 * grid[-1], grid, mean)),
             "wall_time_s": float(np.nanmean([r[3] for r in runs])),
             "grid": grid, "mean": mean, "std": curves.std(axis=0),
         })  # fmt: skip
@@ -102,25 +103,38 @@ def steps_to_reach(entry: dict, level: float) -> int | None:
 
 
 def format_table(table: list[dict]) -> str:
-    lines = [f"{'env':<28} {'algo':<12} {'seeds':>5} {'env steps':>10} {'@25%':>6} {'@50%':>6} "
+    lines = [f"{'env':<28} {'algo':<12} {'seeds':>5} {'env steps':>10} {'@25%':>6} {'@50%':>6} {'@75%':>6} "
              f"{'final success':>15} {'best':>6} {'steps to 0.5':>12} {'wall s':>8}"]  # fmt: skip
     for t in table:
         reach = "-" if t["steps_to_0.5"] is None else str(t["steps_to_0.5"])
         lines.append(
             f"{t['env_id']:<28} {t['algo']:<12} {t['seeds']:>5} {t['env_steps']:>10} {t['at_25%']:>6.3f} "
-            f"{t['at_50%']:>6.3f} {t['final_mean']:>8.3f} ± {t['final_std']:<4.2f} {t['best_mean']:>6.3f} "
-            f"{reach:>12} {t['wall_time_s']:>8.0f}"
+            f"{t['at_50%']:>6.3f} {t['at_75%']:>6.3f} {t['final_mean']:>8.3f} ± {t['final_std']:<4.2f} "
+            f"{t['best_mean']:>6.3f} {reach:>12} {t['wall_time_s']:>8.0f}"
         )
     return "\n".join(lines)
 
 
-def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
+def demo_level(demos) -> float:
+    """The demos' own success: the share whose last step is a success, as a test episode is scored."""
+    from learner.demos import load_demo_dir
+
+    episodes = load_demo_dir(demos)
+    if not episodes:
+        raise ValueError(f"no demo episodes in {demos}")
+    return float(np.mean([bool(ep.successes[-1]) for ep in episodes]))
+
+
+def compare_runs(run_dirs, out: str | Path, demos: str | Path | None = None) -> tuple[list[dict], Path]:
+    """summary.csv and compare.png (one panel per env; mean ± std over seeds; with `demos`, their success
+    level as a dashed line, as the paper draws its expert)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     table = summarize(load_groups(run_dirs))
+    level = demo_level(demos) if demos is not None else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     envs = sorted({t["env_id"] for t in table})
@@ -130,6 +144,8 @@ def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
             line = ax.plot(t["grid"], t["mean"], label=f"{t['algo']} (n={t['seeds']})")[0]
             lo, hi = np.clip(t["mean"] - t["std"], 0, 1), np.clip(t["mean"] + t["std"], 0, 1)
             ax.fill_between(t["grid"], lo, hi, color=line.get_color(), alpha=0.2)
+        if level is not None:
+            ax.axhline(level, color="0.3", linestyle="--", linewidth=1, label=f"demos ({level:.2f})")
         ax.set(title=env_id, ylabel="success rate", ylim=(-0.02, 1.02))
         steps_axis(ax)
         ax.grid(alpha=0.3)
@@ -138,7 +154,7 @@ def compare_runs(run_dirs, out: str | Path) -> tuple[list[dict], Path]:
     plot = out / "compare.png"
     save_figure(fig, plot)
     keys = ["env_id", "algo", "seeds", "env_steps", "final_mean", "final_std", "best_mean", "steps_to_0.5",
-            "at_25%", "at_50%", "wall_time_s"]  # fmt: skip
+            "at_25%", "at_50%", "at_75%", "wall_time_s"]  # fmt: skip
     text = io.StringIO()
     w = csv.DictWriter(text, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
     w.writeheader()

@@ -12,6 +12,8 @@ from sagail.errors import UserError
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders written by `sagail train`")
     p.add_argument("--out", help="folder for compare.png and summary.csv (default: RUNS_PARENT/compare)")
+    p.add_argument("--demos", metavar="DIR", help="draw these demos' own success level (share of demos whose "
+                   "last step succeeds) as a dashed line")  # fmt: skip
 
 
 def run(args) -> int:
@@ -25,7 +27,7 @@ def run(args) -> int:
         seen[key] = d
     parents = [os.path.dirname(os.path.abspath(d)) for d in args.run_dirs]
     out = args.out or Path(os.path.commonpath(parents)) / "compare"
-    table, plot = compare_runs(args.run_dirs, out)
+    table, plot = compare_runs(args.run_dirs, out, demos=args.demos)
     print(format_table(table))
     print(f"plot: {plot}")
     return 0

@@ -11,7 +11,7 @@ import torch
 
 import learner.ddpg
 from learner.buffer import EpisodeBuffer
-from learner.compare import DEMO_ONLY, summarize, variant_labels
+from learner.compare import DEMO_ONLY, compare_runs, demo_level, summarize, variant_labels
 from learner.config import TrainConfig
 from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import gail_reward
@@ -19,6 +19,7 @@ from learner.envs import C_COMB_DEFAULT, env_info, goal_spec_from_env, make_env
 from learner.her import future_p, gather, her_indices, sample_her
 from learner.networks import MLP, QNetwork, run_in
 from learner.normalizer import Normalizer
+from learner.runs import read_metrics
 from learner.schedules import Schedule
 from learner.selection import Route, combined_distance, select_for_expert
 from shadowhand_env import rotations
@@ -496,6 +497,20 @@ def test_compare_grid_spans_what_every_seed_covers():
     i = list(t["grid"]).index(500_000)
     assert t["mean"][i] == pytest.approx((0.25 + 0.5) / 2)
     assert t["final_mean"] == pytest.approx((0.5 + 1.0) / 2)  # seed 0 read at 1M, not at its own 1.4M end
+
+
+def test_compare_draws_the_demos_level_and_reads_the_curve_at_75_percent(tmp_path):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    demos = root / "recordings" / "teleop-z-200"
+    assert demo_level(demos) == 0.52  # 104 of the 200 demos end on a success step
+    run = root / "docs" / "results" / "runs" / "learnability" / "ShadowHandBlockRotateZ-v0" / "ddpg-her-s0"
+    (t,), plot = compare_runs([run], tmp_path, demos=demos)
+    rows = read_metrics(run)
+    steps, success = (np.array([float(r[k]) for r in rows]) for k in ("env_steps", "success_rate"))
+    assert t["at_75%"] == pytest.approx(np.interp(1_125_000, steps, success))  # 75% of its 1.5M
+    assert plot.exists() and "at_75%" in (tmp_path / "summary.csv").read_text().splitlines()[0]
 
 
 def test_compare_lines_split_by_settings_that_change_learning():
