@@ -14,6 +14,7 @@ import argparse
 
 import numpy as np
 
+from learner.compare import variant_labels
 from learner.runs import read_config, read_metrics
 
 
@@ -35,10 +36,10 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=100_000)
     ap.add_argument("--upto", type=int, default=None)
     args = ap.parse_args(argv)
-    table = []
-    for run in args.runs:
-        cfg = read_config(run)
-        table.append((f"{cfg.env_id} {cfg.algo} s{cfg.seed}", window_means(read_metrics(run), args.every, args.upto)))
+    configs = [read_config(run) for run in args.runs]
+    labels = variant_labels(configs)  # "goal-sagail (trivial_return=-4.0)": the setting that makes it a line
+    table = [(f"{cfg.env_id} {label} s{cfg.seed}", window_means(read_metrics(run), args.every, args.upto))
+             for run, cfg, label in zip(args.runs, configs, labels, strict=True)]  # fmt: skip
     n = max(len(cells) for _, cells in table)
     k = args.every // 1000
     print("| run | " + " | ".join(f"{i * k}-{(i + 1) * k}k" for i in range(n)) + " |")
