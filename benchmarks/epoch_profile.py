@@ -1,7 +1,8 @@
 """Wall time of one training epoch per method, and where it goes, at a given preset (default: the paper's).
 
     python benchmarks/epoch_profile.py --env FetchPush-v4 --demos recordings/fetchpush-expert-10 \
-        [--preset paper] [--cycles 3] [--threads 2] [--precision fp32|bf16] [--env-workers 0|2]
+        [--preset paper] [--cycles 3] [--threads 2] [--precision fp32|bf16] [--env-workers auto|0|2]
+        [--phase-threads auto|fixed] [--set layers=3 disc_batch_size=1024]
         [--algos ddpg-her goal-sagail ...]
 
 Each method trains for `--cycles` cycles of its preset (one short epoch, with the preset's evaluation), so
@@ -10,6 +11,11 @@ phases are the trainer's own clocks (metrics.csv time_*_s); inside them, wrapper
 could dominate: env.step and the exploring actor's forward in collection, HER sampling, the
 discriminator's reward on the policy batch, and the DDPG gradient step in the policy updates.
 Runs go one after another in this process, so the figures compare side by side on one noisy machine.
+
+Beside the measured update times it prints their floating-point bound (benchmarks/flops.py): the analytic
+GEMM FLOPs of one policy update and one discriminator update at the run's sizes, the GFLOP/s the measured
+time makes of them, and the GFLOP/s of torch.mm on exactly those shapes timed in this process, at the run's
+threads and at one; and the thread count each phase settled on (`phase_threads`, learner/cores.py).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import torch
+from flops import disc_update_gemms, flops, policy_update_gemms, sgemm_seconds  # this folder's FLOP model
 
 from learner.config import ALGOS, PRECISIONS
 
@@ -76,30 +83,54 @@ class _Timers:
 
 
 def profile_algo(algo: str, args, timers: _Timers) -> dict:
-    from learner.config import Algo, make_config
+    from learner.config import Algo, make_config, parse_override
     from learner.runs import PHASE_COLUMNS
     from learner.trainer import Trainer
 
     with tempfile.TemporaryDirectory() as tmp:
         overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,
                          n_cycles=args.cycles, torch_threads=args.threads, precision=args.precision,
-                         env_workers=args.env_workers, progress=False)  # fmt: skip
+                         env_workers=args.env_workers if args.env_workers == "auto" else int(args.env_workers),
+                         phase_threads=args.phase_threads, progress=False)  # fmt: skip
+        overrides.update(parse_override(s) for s in args.set)
         if Algo(algo).imitation:
             overrides["demos"] = args.demos
         cfg = make_config(args.preset, **overrides)
         full_cycles = make_config(args.preset).n_cycles
         trainer = Trainer(cfg)
-        for env in trainer.envs if not args.env_workers else ():  # workers' steps are not timed here
+        for env in trainer.envs if not trainer.env_workers else ():  # workers' steps are not timed here
             timers.wrap(env, "step", "collect/env.step")  # instance attributes shadow the wrapper chain's step
         timers.reset()
         trainer.run()
         row = trainer.metrics[-1]
+        bound = _bound(trainer, args)
     cycle = {c: float(row[c]) / args.cycles for c in PHASE_COLUMNS if c != "time_eval_s"}
     per_epoch = sum(cycle.values()) * full_cycles + float(row["time_eval_s"])
     ev = timers.eval_seconds
     detail = {k: (v - ev.get(k, 0.0)) / args.cycles * full_cycles + ev.get(k, 0.0) for k, v in timers.seconds.items()}
     return {"algo": algo, "cycle": cycle, "eval": float(row["time_eval_s"]), "epoch_s": per_epoch,
-            "detail": detail, "full_cycles": full_cycles}  # fmt: skip
+            "detail": detail, "full_cycles": full_cycles, "bound": bound, "env_workers": trainer.env_workers,
+            "phase_threads": dict(trainer.threads.best),
+            "per_call": {k: v / max(1, timers.calls[k]) for k, v in timers.seconds.items()}}  # fmt: skip
+
+
+def _bound(trainer, args) -> dict:
+    """GFLOP of one policy / discriminator update at the run's sizes, and sgemm's seconds for their shapes."""
+    cfg, info = trainer.cfg, trainer.info
+    sizes = (info.obs_dim, info.goal_dim, info.act_dim, cfg.hidden, cfg.layers)
+    q_filter = trainer.agent.p.bc_loss
+    out = {"policy": policy_update_gemms(*sizes, cfg.batch_size, q_filter=q_filter, gail=trainer.gail)}
+    if trainer.gail:
+        out["disc"] = disc_update_gemms(*sizes, cfg.disc_batch_size)
+    threads = sorted({args.threads, 1})
+    result = {}
+    for name, gemms in out.items():
+        result[name] = {"gflop": flops(gemms) / 1e9}
+        for t in threads:
+            torch.set_num_threads(t)
+            result[name][f"sgemm_s_{t}"] = sgemm_seconds(gemms, trainer.device)
+    torch.set_num_threads(args.threads)
+    return result
 
 
 def main(argv=None) -> int:
@@ -110,7 +141,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cycles", type=int, default=3, help="cycles timed per method")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--precision", default="fp32", choices=PRECISIONS, help="the networks' (learner.networks)")
-    ap.add_argument("--env-workers", type=int, default=0, help="collect in this many worker processes")
+    ap.add_argument("--env-workers", default="auto", help="collect in this many worker processes (auto: learner.cores)")
+    ap.add_argument("--phase-threads", default="auto", choices=("auto", "fixed"), help="learner.cores")
+    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="any other setting (e.g. layers=3)")
     ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -148,6 +181,20 @@ def main(argv=None) -> int:
     print(f"{'':<24}" + "".join(f"{r['algo']:>13}" for r in results))
     for name in names:
         print(f"{name:<24}" + "".join(f"{r['detail'].get(name, 0.0):13.1f}" for r in results))
+    print("\nfloating-point bound of the updates (GEMM FLOPs only; sgemm: torch.mm of the same shapes, this process):")
+    print(f"{'method':<12} {'update':<7} {'GFLOP':>6} {'measured':>9} {'GFLOP/s':>8} "
+          + "".join(f"{f'sgemm {t}t':>10} {'GFLOP/s':>8}" for t in sorted({args.threads, 1}))
+          + "  phase threads  env workers")  # fmt: skip
+    for r in results:
+        for name, key in (("policy", ("policy/ddpg_step", "policy/gail_reward")), ("disc", ("disc/step",))):
+            if name not in r["bound"]:
+                continue
+            b = r["bound"][name]
+            measured = sum(r["per_call"].get(k, 0.0) for k in key)
+            sg = "".join(f"{b[f'sgemm_s_{t}'] * 1e3:8.1f}ms {b['gflop'] / b[f'sgemm_s_{t}']:8.1f}"
+                         for t in sorted({args.threads, 1}))  # fmt: skip
+            print(f"{r['algo']:<12} {name:<7} {b['gflop']:6.2f} {measured * 1e3:7.1f}ms {b['gflop'] / measured:8.1f} "
+                  f"{sg}  {r['phase_threads'].get(name, '-')!s:>13}  {r['env_workers']:>11}")  # fmt: skip
     med = statistics.median(r["epoch_s"] for r in results)
     print(f"\nmedian epoch over methods: {med:.0f} s = {med / 60:.1f} min")
     return 0

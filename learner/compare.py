@@ -24,7 +24,9 @@ from learner.runs import read_config, read_metrics
 from shadowhand_env.files import atomic_write
 
 # config fields that say how a run was run, not what it learns; compared runs may differ in them freely
-RUN_ONLY = frozenset({"out", "seed", "epochs", "preset", "torch_threads", "env_workers", "progress", "device", "extra"})
+RUN_ONLY = frozenset({
+    "out", "seed", "epochs", "preset", "torch_threads", "env_workers", "phase_threads", "progress", "device", "extra",
+})  # fmt: skip
 SCHEDULE_ONLY = frozenset({"n_cycles", "anneal_epochs"})  # for a run that anneals nothing: when it evaluates
 # what only the demo-using methods read (demos, R_E, D, the BC term, δ and the expert share)
 DEMO_ONLY = frozenset({

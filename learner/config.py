@@ -191,7 +191,8 @@ class TrainConfig:
     # running
     device: str = "cpu"  # "cpu", "cuda", "auto"
     torch_threads: int | None = None  # torch CPU threads (None: torch's default)
-    env_workers: int = 0  # collect in this many worker processes (0: in this one); same episodes either way
+    env_workers: int | str = "auto"  # collect in N worker processes (0: this one; auto: learner.cores); same episodes
+    phase_threads: str = "auto"  # "auto": each update phase at its faster of 1 and all threads (learner.cores)
     progress: bool = True  # a progress line an epoch on stderr
     extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count); replaced, never edited
 
@@ -207,14 +208,16 @@ class TrainConfig:
             "expert_fraction_schedule": ("linear", "success", "constant"),
             "expert_fraction_floor": ("blend", "union", "none"), "device": ("cpu", "cuda", "auto"),
             "precision": PRECISIONS,
-            "q_filter_precision": (None, *PRECISIONS),
+            "q_filter_precision": (None, *PRECISIONS), "phase_threads": ("auto", "fixed"),
         }  # fmt: skip
         for name, allowed in choices.items():
             check_choice(name, getattr(self, name), allowed)
         for name, (kind, lo, hi, optional) in RANGES.items():
             check_range(name, getattr(self, name), kind, lo, hi, optional)
-        if not 0 <= self.env_workers <= self.num_envs:
-            raise ValueError(f"env_workers={self.env_workers} must be 0 to num_envs ({self.num_envs})")
+        workers = self.env_workers
+        if workers != "auto" and (not isinstance(workers, int) or isinstance(workers, bool)
+                                  or not 0 <= workers <= self.num_envs):  # fmt: skip
+            raise ValueError(f"env_workers={workers!r} must be auto or 0 to num_envs ({self.num_envs})")
         return self
 
     def to_dict(self) -> dict:
@@ -288,6 +291,8 @@ def parse_override(text: str) -> tuple[str, object]:
     default = getattr(TrainConfig(), key)
     if raw.lower() in ("none", "null"):
         return key, None
+    if key == "env_workers":
+        return key, raw.lower() if raw.lower() == "auto" else int(raw)
     if isinstance(default, bool):
         if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
             raise ValueError(f"{key} needs true or false, got {raw!r}")

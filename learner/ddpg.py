@@ -112,7 +112,7 @@ class DDPG:
         or the GAIL-mixed one); `is_demo` marks expert samples for the BC loss."""
         dev = self.device
         o, g = self.norm_og(batch.o, batch.g)
-        o2, _ = self.norm_og(batch.o2, batch.g)
+        o2 = self.o_norm.torch_normalize(batch.o2, dev)  # the goal is the same: normalised once
         u = torch.as_tensor(batch.u, dtype=torch.float32, device=dev)
         r = torch.as_tensor(reward, dtype=torch.float32, device=dev)
         with torch.no_grad():

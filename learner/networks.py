@@ -33,7 +33,7 @@ class MLP(nn.Sequential):
         mods: list[nn.Module] = []
         d = n_in
         for _ in range(layers):
-            mods += [nn.Linear(d, hidden), nn.ReLU()]
+            mods += [nn.Linear(d, hidden), nn.ReLU(inplace=True)]  # in place: the same numbers, one copy fewer
             d = hidden
         mods.append(nn.Linear(d, n_out))
         super().__init__(*mods)

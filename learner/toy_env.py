@@ -135,8 +135,11 @@ def scripted_expert(env_id: str, noise: float = 0.0, rng: np.random.Generator | 
     raise ValueError(f"no scripted expert for {env_id!r}; toy ids: PointReach-v0, ToyRotate-v0")
 
 
+TOY_ENV_IDS = ("PointReach-v0", "ToyRotate-v0")
+
+
 def _register() -> None:
-    for env_id, entry in (("PointReach-v0", PointReachEnv), ("ToyRotate-v0", ToyRotateEnv)):
+    for env_id, entry in zip(TOY_ENV_IDS, (PointReachEnv, ToyRotateEnv), strict=True):
         if env_id not in gym.registry:
             gym.register(env_id, entry_point=entry, max_episode_steps=20, kwargs={"horizon": 20})
 

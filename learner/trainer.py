@@ -32,6 +32,7 @@ import torch
 
 from learner.buffer import EpisodeBuffer
 from learner.config import Algo, TrainConfig
+from learner.cores import PhaseThreads, resolve_env_workers
 from learner.ddpg import DDPG, DDPGParams
 from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
@@ -58,7 +59,7 @@ from shadowhand_env.files import atomic_write
 
 # what a resumed run takes from the caller; every other setting comes from its checkpoint. `demos` is not
 # compared: the checkpoint holds the demos, and the same folder may be named by another path
-RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "progress", "out", "demos"})
+RESUME_MAY_CHANGE = frozenset({"epochs", "torch_threads", "env_workers", "phase_threads", "progress", "out", "demos"})
 _STAT_COLUMNS = {
     "critic_loss": "train/critic_loss", "actor_loss": "train/actor_loss", "q_mean": "train/q_mean",
     "bc_loss": "train/bc_loss", "q_filter_pass": "train/q_filter_pass", "disc_loss": "disc/loss",
@@ -115,7 +116,11 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
 
-        self.envs = make_env_group(cfg.env_id, cfg.num_envs, cfg.env_workers)
+        # how the run uses the machine (never what it computes): env worker processes, threads per phase
+        self.env_workers = resolve_env_workers(cfg.env_workers, cfg.num_envs, cfg.env_id, cfg.torch_threads)
+        adaptive = cfg.phase_threads == "auto" and cfg.precision == "fp32"
+        self.threads = PhaseThreads(torch.get_num_threads(), adaptive)
+        self.envs = make_env_group(cfg.env_id, cfg.num_envs, self.env_workers)
         try:
             self._setup(cfg, demos, device)
         except BaseException:
@@ -193,7 +198,8 @@ class Trainer:
                 )
         return dataclasses.replace(
             cfg, epochs=max(given.epochs, 1), progress=given.progress,
-            torch_threads=given.torch_threads or cfg.torch_threads, env_workers=given.env_workers or cfg.env_workers,
+            torch_threads=given.torch_threads or cfg.torch_threads, env_workers=given.env_workers,
+            phase_threads=given.phase_threads,
         )  # fmt: skip
 
     def _demos(self, demos) -> tuple[list, str | None]:
@@ -275,17 +281,19 @@ class Trainer:
             # 4. discriminator: R_E (expert) vs R_B (agent) transitions, both HER-relabelled
             if self.gail and len(self.R_B) and len(self.R_E):
                 with clock("time_disc_s"):
-                    for _ in range(cfg.disc_batches):
-                        half = max(1, cfg.disc_batch_size // 2)
-                        expert = sample_her(self.R_E, half, self.rng, self.family.reward, self.p_future)
-                        agent = sample_her(self.R_B, half, self.rng, self.family.reward, self.p_future)
-                        _push(stats, self.disc.update(expert, agent, self.agent.o_norm, self.agent.g_norm))
+                    for threads in self.threads.plan("disc", cfg.disc_batches):
+                        with self.threads.call("disc", threads):
+                            half = max(1, cfg.disc_batch_size // 2)
+                            expert = sample_her(self.R_E, half, self.rng, self.family.reward, self.p_future)
+                            agent = sample_her(self.R_B, half, self.rng, self.family.reward, self.p_future)
+                            _push(stats, self.disc.update(expert, agent, self.agent.o_norm, self.agent.g_norm))
             # 5. policy updates with HER on R_B u R_E
             frac_eff = self._expert_fraction(fraction)
             used_fractions.append(frac_eff)
             with clock("time_policy_s"):
-                for _ in range(cfg.n_batches):
-                    _push(stats, self._policy_update(delta, frac_eff))
+                for threads in self.threads.plan("policy", cfg.n_batches):
+                    with self.threads.call("policy", threads):
+                        _push(stats, self._policy_update(delta, frac_eff))
                     if cfg.target_update == "batch":
                         self.agent.update_targets()
                 # 6. target networks

@@ -54,7 +54,7 @@ def test_trainer_with_env_workers_reproduces_the_in_process_run(tmp_path):
 
 
 def test_pool_errors_are_one_line():
-    with pytest.raises(ValueError, match="env_workers=3 must be 0 to num_envs \\(2\\)"):
+    with pytest.raises(ValueError, match="env_workers=3 must be auto or 0 to num_envs \\(2\\)"):
         make_config("smoke", env_id=ENV, env_workers=3)
     pool = EnvPool(ENV, 2, 2)
     try:
