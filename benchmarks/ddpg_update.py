@@ -34,6 +34,8 @@ def full_backward():
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_timing_args(ap, repeats=7)
+    ap.add_argument("--device", default="cpu", help="cpu or cuda (each update ends in .item(), which syncs)")
+    ap.add_argument("--layers", type=int, default=4)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
@@ -42,11 +44,13 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     n, obs, goal, act = args.batch, 25, 3, 4
     tr, demo = synthetic_batch(rng, n, obs, goal, act), rng.random(n) < 0.5
-    print(f"DDPG update, batch {n}, 4 x 256, {args.threads} torch threads, medians of {args.repeats} rounds")
+    print(f"DDPG update, batch {n}, {args.layers} x 256, {args.threads} torch threads, {args.device}, "
+          f"medians of {args.repeats} rounds")  # fmt: skip
     for bc in (False, True):
         torch.manual_seed(0)
-        shipped = DDPG(obs, goal, act, 1.0, DDPGParams(bc_loss=bc))
-        full = DDPG(obs, goal, act, 1.0, DDPGParams(bc_loss=bc))
+        params = DDPGParams(bc_loss=bc, layers=args.layers)
+        shipped = DDPG(obs, goal, act, 1.0, params, args.device)
+        full = DDPG(obs, goal, act, 1.0, params, args.device)
         full.load_state_dict(shipped.state_dict())
         times = {"actor-only backward": [], "full backward": []}
         for _ in range(args.repeats):

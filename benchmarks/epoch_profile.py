@@ -2,7 +2,7 @@
 
     python benchmarks/epoch_profile.py --env FetchPush-v4 --demos recordings/fetchpush-expert-10 \
         [--preset paper] [--cycles 3] [--threads 2] [--precision fp32|bf16] [--env-workers auto|0|2]
-        [--phase-threads auto|fixed] [--set layers=3 disc_batch_size=1024]
+        [--phase-threads auto|fixed] [--device cpu|cuda] [--set layers=3 disc_batch_size=1024]
         [--algos ddpg-her goal-sagail ...]
 
 Each method trains for `--cycles` cycles of its preset (one short epoch, with the preset's evaluation), so
@@ -91,7 +91,7 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
         overrides = dict(algo=algo, env_id=args.env, out=str(Path(tmp) / algo), seed=0, epochs=1,
                          n_cycles=args.cycles, torch_threads=args.threads, precision=args.precision,
                          env_workers=args.env_workers if args.env_workers == "auto" else int(args.env_workers),
-                         phase_threads=args.phase_threads, progress=False)  # fmt: skip
+                         phase_threads=args.phase_threads, device=args.device, progress=False)  # fmt: skip
         overrides.update(parse_override(s) for s in args.set)
         if Algo(algo).imitation:
             overrides["demos"] = args.demos
@@ -143,6 +143,7 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", default="fp32", choices=PRECISIONS, help="the networks' (learner.networks)")
     ap.add_argument("--env-workers", default="auto", help="collect in this many worker processes (auto: learner.cores)")
     ap.add_argument("--phase-threads", default="auto", choices=("auto", "fixed"), help="learner.cores")
+    ap.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="any other setting (e.g. layers=3)")
     ap.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     args = ap.parse_args(argv)

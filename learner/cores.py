@@ -14,7 +14,7 @@
 
 Why per phase: on a 2-core machine shared with another busy process, a 2-thread OpenMP update waits at every
 barrier for the thread the scheduler parked, and a policy update at batch 5,120 took 2.6 s at 2 threads
-against 0.47 s at 1 (benchmarks/epoch_profile.py; the discriminator's 11 ms went to 160 ms the same way).
+against 0.47 s at 1 (benchmarks/phase_threads.py; the issue saw the discriminator go from 11 to 160 ms the same way).
 The thread count does not change the numbers (fp32: the same weights at 1 and 2 threads, tested), so the
 choice is free to follow the machine's load; episodes are the same in workers and in process (tested).
 """

@@ -2,8 +2,10 @@
 
 Collection steps every instance once per control step. In one process that runs on one core while the
 other idles (the policy forward is tiny); a run that has the machine to itself collects ~2x faster with the
-instances in two workers (`env_workers=2`). With runs side by side the cores are busy anyway: keep 0.
-Both groups give the same episodes for the same seeds (tested), so the setting is not a learning one.
+instances in two workers. `env_workers=auto` (the default) takes one worker per core the run may use
+(learner.cores); with runs side by side the cores are busy anyway: give them one thread each, which keeps
+them in process. Both groups give the same episodes for the same seeds (tested), so the setting is not a
+learning one.
 
 A group is what `rollout.rollout_episodes` steps: the `EnvGroup` protocol.
 """
