@@ -98,7 +98,8 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
         cfg = make_config(args.preset, **overrides)
         full_cycles = make_config(args.preset).n_cycles
         trainer = Trainer(cfg)
-        for env in trainer.envs if not trainer.env_workers else ():  # workers' steps are not timed here
+        local = getattr(trainer.envs, "local", None if trainer.env_workers else trainer.envs)  # AdaptiveEnvs: both
+        for env in local or ():  # workers' steps are not timed here
             timers.wrap(env, "step", "collect/env.step")  # instance attributes shadow the wrapper chain's step
         timers.reset()
         trainer.run()
@@ -110,6 +111,7 @@ def profile_algo(algo: str, args, timers: _Timers) -> dict:
     detail = {k: (v - ev.get(k, 0.0)) / args.cycles * full_cycles + ev.get(k, 0.0) for k, v in timers.seconds.items()}
     return {"algo": algo, "cycle": cycle, "eval": float(row["time_eval_s"]), "epoch_s": per_epoch,
             "detail": detail, "full_cycles": full_cycles, "bound": bound, "env_workers": trainer.env_workers,
+            "chose": dict(getattr(trainer.envs, "chose", {})),
             "phase_threads": dict(trainer.threads.best),
             "per_call": {k: v / max(1, timers.calls[k]) for k, v in timers.seconds.items()}}  # fmt: skip
 
@@ -196,6 +198,10 @@ def main(argv=None) -> int:
                          for t in sorted({args.threads, 1}))  # fmt: skip
             print(f"{r['algo']:<12} {name:<7} {b['gflop']:6.2f} {measured * 1e3:7.1f}ms {b['gflop'] / measured:8.1f} "
                   f"{sg}  {r['phase_threads'].get(name, '-')!s:>13}  {r['env_workers']:>11}")  # fmt: skip
+    for r in results:
+        if r["chose"]:
+            print(f"{r['algo']}: episode batches run in process / in the workers (AdaptiveEnvs): "
+                  f"{r['chose']['local']} / {r['chose']['pool']}")  # fmt: skip
     med = statistics.median(r["epoch_s"] for r in results)
     print(f"\nmedian epoch over methods: {med:.0f} s = {med / 60:.1f} min")
     return 0

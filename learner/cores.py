@@ -9,6 +9,8 @@
                             all the run's threads on its first block and every `reprobe` blocks after, and
                             runs the rest at the faster count; fp32 only (bf16 keeps "fixed")
     phase_threads = "fixed" every phase at the run's threads
+    device = "auto"         "cuda" where torch sees a GPU, else "cpu" (the networks and their optimisers live
+                            there; batches are sampled and normalised in numpy and moved per update)
 
 "The cores the run may use" are `torch_threads` where it is set, else the process's CPU affinity.
 
@@ -38,6 +40,16 @@ def usable_cores(torch_threads: int | None = None) -> int:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # not Linux
         return os.cpu_count() or 1
+
+
+def resolve_device(setting: str) -> str:
+    """`device`: "auto" is CUDA where torch sees a GPU, else the CPU; "cuda" without one is refused."""
+    cuda = torch.cuda.is_available()
+    if setting == "auto":
+        return "cuda" if cuda else "cpu"
+    if setting == "cuda" and not cuda:
+        raise ValueError("device=cuda but torch sees no CUDA device; use device=cpu or auto")
+    return setting
 
 
 def resolve_env_workers(setting: int | str, num_envs: int, env_id: str, torch_threads: int | None = None) -> int:

@@ -13,6 +13,7 @@ A group is what `rollout.rollout_episodes` steps: the `EnvGroup` protocol.
 from __future__ import annotations
 
 import multiprocessing as mp
+import time
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -192,10 +193,103 @@ class EnvPool:
             self.first = None
 
 
-def make_env_group(env_id: str, n: int, workers: int = 0) -> EnvGroup:
-    """`n` instances, in this process (workers=0) or in `workers` processes."""
-    if workers:
-        return EnvPool(env_id, n, workers)
+class AdaptiveEnvs:
+    """The same instances twice, in this process and in workers: each batch of episodes runs on the side whose
+    batches took less env time lately (the sum of its reset and step calls, per instance). Every `reprobe`
+    batches one batch runs in process and the next in the workers, and the faster side takes the batches
+    until the next probe. An episode depends only on its reset seed (the pool's episodes are the local ones,
+    tested), so where a batch ran never changes what it holds. Under another process's load the workers'
+    lock-step pipes can be slower than stepping in process; on an idle machine they are ~2x faster."""
+
+    def __init__(self, local: LocalEnvs, pool: EnvPool, reprobe: int = 20):
+        self.local, self.pool, self.reprobe = local, pool, reprobe
+        self.batches, self.best = 0, pool
+        self.chose: dict[str, int] = {"local": 0, "pool": 0}  # batches run on each side (for reports)
+        self._group, self._spent, self._k = pool, 0.0, 0
+        self._probe: dict[int, float] = {}
+
+    @property
+    def first(self) -> gym.Env:
+        return self.local.first
+
+    def __len__(self) -> int:
+        return len(self.local)
+
+    def __getitem__(self, index: slice) -> _AdaptiveView:
+        return _AdaptiveView(self, len(range(*index.indices(len(self.local)))))
+
+    def _start(self, k: int) -> EnvGroup:
+        if self._k:  # the batch before this one is over: its env time per instance
+            per = self._spent / self._k
+            if self.batches % self.reprobe in (1, 2):
+                self._probe[id(self._group)] = per
+                if len(self._probe) == 2:
+                    self.best = min((self.local, self.pool), key=lambda g: self._probe[id(g)])
+                    self._probe = {}
+        phase = self.batches % self.reprobe
+        self._group = self.local if phase == 0 else self.pool if phase == 1 else self.best
+        self.chose["local" if self._group is self.local else "pool"] += 1
+        self.batches += 1
+        self._spent, self._k = 0.0, k
+        return self._group
+
+    def _timed(self, fn, *args):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self._spent += time.perf_counter() - t0
+
+    def reset_batch(self, seeds) -> list[dict[str, np.ndarray]]:
+        return self[: len(seeds)].reset_batch(seeds)
+
+    def step_batch(self, actions) -> list[StepResult]:
+        return self[: len(actions)].step_batch(actions)
+
+    def close(self) -> None:
+        self.pool.close()
+        self.local.close()
+
+
+class _AdaptiveView:
+    """The first k instances of an AdaptiveEnvs: a batch starts at its reset."""
+
+    def __init__(self, parent: AdaptiveEnvs, k: int):
+        self.parent, self.k = parent, k
+
+    @property
+    def first(self) -> gym.Env:
+        return self.parent.first
+
+    def __len__(self) -> int:
+        return self.k
+
+    def __getitem__(self, index: slice) -> _AdaptiveView:
+        return _AdaptiveView(self.parent, len(range(*index.indices(self.k))))
+
+    def reset_batch(self, seeds) -> list[dict[str, np.ndarray]]:
+        group = self.parent._start(len(seeds))
+        return self.parent._timed(group[: self.k].reset_batch, seeds)
+
+    def step_batch(self, actions) -> list[StepResult]:
+        return self.parent._timed(self.parent._group[: self.k].step_batch, actions)
+
+    def close(self) -> None:
+        self.parent.close()
+
+
+def make_env_group(env_id: str, n: int, workers: int = 0, adaptive: bool = False) -> EnvGroup:
+    """`n` instances, in this process (workers=0) or in `workers` processes; `adaptive`: in both, each batch
+    where batches ran faster lately (AdaptiveEnvs)."""
     from learner.envs import make_env
 
-    return LocalEnvs([make_env(env_id) for _ in range(n)])
+    if not workers:
+        return LocalEnvs([make_env(env_id) for _ in range(n)])
+    pool = EnvPool(env_id, n, workers)
+    if not adaptive:
+        return pool
+    try:
+        return AdaptiveEnvs(LocalEnvs([make_env(env_id) for _ in range(n)]), pool)
+    except BaseException:
+        pool.close()
+        raise

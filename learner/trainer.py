@@ -32,7 +32,7 @@ import torch
 
 from learner.buffer import EpisodeBuffer
 from learner.config import Algo, TrainConfig
-from learner.cores import PhaseThreads, resolve_env_workers
+from learner.cores import PhaseThreads, resolve_device, resolve_env_workers
 from learner.ddpg import DDPG, DDPGParams
 from learner.demos import load_demo_dir, validate_demos
 from learner.discriminator import Discriminator, gail_reward
@@ -104,12 +104,7 @@ class Trainer:
         cfg = self.cfg = config.validate()
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
-        device = cfg.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        if device == "cuda" and not torch.cuda.is_available():
-            raise ValueError("device=cuda but torch sees no CUDA device; use device=cpu or auto")
-        self.device = device
+        device = self.device = resolve_device(cfg.device)
         if cfg.precision == "bf16" and device == "cpu" and not _cpu_has_bf16():
             print("warning: precision=bf16 on a CPU without AMX or AVX512-BF16 runs several times slower than fp32 "
                   "(14x on an AVX2 EPYC: benchmarks/precision.py)", file=sys.stderr)  # fmt: skip
@@ -120,7 +115,7 @@ class Trainer:
         self.env_workers = resolve_env_workers(cfg.env_workers, cfg.num_envs, cfg.env_id, cfg.torch_threads)
         adaptive = cfg.phase_threads == "auto" and cfg.precision == "fp32"
         self.threads = PhaseThreads(torch.get_num_threads(), adaptive)
-        self.envs = make_env_group(cfg.env_id, cfg.num_envs, self.env_workers)
+        self.envs = make_env_group(cfg.env_id, cfg.num_envs, self.env_workers, adaptive=cfg.phase_threads == "auto")
         try:
             self._setup(cfg, demos, device)
         except BaseException:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from learner.config import make_config
-from learner.envpool import EnvPool, make_env_group
+from learner.envpool import AdaptiveEnvs, EnvPool, make_env_group
 from learner.rollout import rollout_episodes, seeded_batches
 from learner.runs import TIME_COLUMNS
 from learner.toy_env import scripted_expert
@@ -40,6 +40,21 @@ def test_pool_gives_the_same_episodes_as_local_envs():
     finally:
         local.close()
         pool.close()
+
+
+def test_adaptive_group_gives_the_same_episodes_whichever_side_runs_a_batch():
+    local, both = make_env_group(ENV, 3), make_env_group(ENV, 3, workers=2, adaptive=True)
+    try:
+        assert isinstance(both, AdaptiveEnvs) and len(both) == 3 and len(both[:2]) == 2
+        both.reprobe = 3  # batches 0 and 3 in process, 1 and 4 in the workers, 2 on the faster side
+        a, b = _batches(local, 4, 14), _batches(both, 4, 14)  # batches of 3, 3, 3, 3 and 2
+        assert both.chose["local"] >= 2 and both.chose["pool"] >= 2 and sum(both.chose.values()) == 5
+        for x, y in zip(a, b, strict=True):
+            for name in ("obs", "ag", "g", "u", "rewards", "successes"):
+                np.testing.assert_array_equal(getattr(x, name), getattr(y, name), err_msg=name)
+    finally:
+        local.close()
+        both.close()
 
 
 def test_trainer_with_env_workers_reproduces_the_in_process_run(tmp_path):

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from learner.config import TrainConfig, make_config, parse_override
-from learner.cores import PhaseThreads, resolve_env_workers, usable_cores
+from learner.cores import PhaseThreads, resolve_device, resolve_env_workers, usable_cores
 from learner.ddpg import DDPG, DDPGParams, bc_loss, q_filter_mask, td_target
 from learner.discriminator import Discriminator
 from learner.networks import run_in
@@ -215,3 +215,13 @@ def test_flop_model_counts_the_update_by_hand():
     assert flops(disc_update_gemms(1, 1, 1, 4, 1, disc_batch=2)) == 2 * 72
     big = policy_update_gemms(25, 3, 4, 256, 3, 5120, gail=True)
     assert abs(flops(big) / 1e9 - 15.55) < 0.01  # the issue's 15.6 GFLOP of a Goal-SAGAIL update at 3 x 256
+
+
+def test_device_auto_is_cuda_where_there_is_one(monkeypatch):
+    """The GPU path itself is untested here (no GPU): benchmarks/gpu_check.sh runs it on a lent machine."""
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == "cpu" and resolve_device("cpu") == "cpu"
+    with pytest.raises(ValueError, match="device=cuda but torch sees no CUDA device"):
+        resolve_device("cuda")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert resolve_device("auto") == "cuda" and resolve_device("cuda") == "cuda" and resolve_device("cpu") == "cpu"
