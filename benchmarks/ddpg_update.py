@@ -1,12 +1,15 @@
 """What restricting the actor's backward to the actor saves in a DDPG update, side by side in one process.
 
-    python benchmarks/ddpg_update.py [--threads 2] [--batch 5120] [--repeats 7]
+    python benchmarks/ddpg_update.py [--threads 2] [--batch 5120] [--repeats 7] [--layers 4]
+        [--against full-backward|relu-copy] [--device cpu|cuda]
 
 `DDPG.update` backpropagates the actor loss with `inputs=` the actor's parameters, so the pass through the
 critic computes only the input gradients it needs and skips the critic's weight gradients (which the next
 critic step would discard). This times the update as shipped against the same update with a full
 backward, alternating round by round on FetchPush's sizes (obs 25, goal 3, action 4, 4 x 256), with and
 without DDPGfD's BC term, prints the medians and their ratio, and checks that both give the same weights.
+`--against relu-copy` instead times it against the same update with ReLUs that write a new tensor (the nets
+before issue 45; learner/networks.py now applies them in place).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ def main(argv=None) -> int:
     add_timing_args(ap, repeats=7)
     ap.add_argument("--device", default="cpu", help="cpu or cuda (each update ends in .item(), which syncs)")
     ap.add_argument("--layers", type=int, default=4)
+    ap.add_argument("--against", default="full-backward", choices=("full-backward", "relu-copy"))
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
@@ -52,10 +56,17 @@ def main(argv=None) -> int:
         shipped = DDPG(obs, goal, act, 1.0, params, args.device)
         full = DDPG(obs, goal, act, 1.0, params, args.device)
         full.load_state_dict(shipped.state_dict())
-        times = {"actor-only backward": [], "full backward": []}
+        relu_copy = args.against == "relu-copy"
+        if relu_copy:
+            for net in (full.actor, full.critic, full.actor_target, full.critic_target):
+                for m in net.modules():
+                    if isinstance(m, torch.nn.ReLU):
+                        m.inplace = False
+        names = ("ReLU in place", "ReLU copy") if relu_copy else ("actor-only backward", "full backward")
+        times = {names[0]: [], names[1]: []}
         for _ in range(args.repeats):
-            for name, agent in (("actor-only backward", shipped), ("full backward", full)):
-                with full_backward() if agent is full else nullcontext():  # both get the same updates
+            for name, agent in zip(names, (shipped, full), strict=True):
+                with full_backward() if agent is full and not relu_copy else nullcontext():  # the same updates
                     times[name].append(timed(lambda a=agent: a.update(tr, tr.r, demo), args.per_round))
         same = all(
             torch.equal(a, b)
@@ -66,7 +77,7 @@ def main(argv=None) -> int:
         )
         fast, slow = (statistics.median(v) for v in times.values())
         label = "DDPGfD (BC + Q-filter)" if bc else "DDPG"
-        print(f"{label:24s} actor-only {fast * 1e3:7.1f} ms  full {slow * 1e3:7.1f} ms  "
+        print(f"{label:24s} {names[0]} {fast * 1e3:7.1f} ms  {names[1]} {slow * 1e3:7.1f} ms  "
               f"x{slow / fast:.2f} faster  same weights: {same}")  # fmt: skip
     return 0
 
