@@ -7,7 +7,7 @@
     env_workers = N         N worker processes (0: in this process)
     phase_threads = "auto"  each timed phase (discriminator updates, policy updates) probes 1 thread against
                             all the run's threads on its first block and every `reprobe` blocks after, and
-                            runs the rest at the faster count; fp32 only (bf16 keeps "fixed")
+                            runs the rest at the faster count; fp32 on the CPU only (bf16 and cuda: "fixed")
     phase_threads = "fixed" every phase at the run's threads
     device = "auto"         "cuda" where torch sees a GPU, else "cpu" (the networks and their optimisers live
                             there; batches are sampled and normalised in numpy and moved per update)

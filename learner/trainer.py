@@ -113,7 +113,7 @@ class Trainer:
 
         # how the run uses the machine (never what it computes): env worker processes, threads per phase
         self.env_workers = resolve_env_workers(cfg.env_workers, cfg.num_envs, cfg.env_id, cfg.torch_threads)
-        adaptive = cfg.phase_threads == "auto" and cfg.precision == "fp32"
+        adaptive = cfg.phase_threads == "auto" and cfg.precision == "fp32" and device == "cpu"
         self.threads = PhaseThreads(torch.get_num_threads(), adaptive)
         self.envs = make_env_group(cfg.env_id, cfg.num_envs, self.env_workers, adaptive=cfg.phase_threads == "auto")
         try:
@@ -248,6 +248,7 @@ class Trainer:
                 if stop_after_epoch is not None and self.epoch >= stop_after_epoch:
                     break
         finally:
+            torch.set_num_threads(self.threads.most)  # a phase may have left its own count
             self.close()
         return TrainResult(self.run_dir, self.metrics)
 
