@@ -130,7 +130,7 @@ def check_range(name: str, value, kind: type, lo: str, hi: str, optional: bool) 
 
 # The types of the settings that neither RANGES nor the choices in `validate` cover.
 _TYPES: dict[str, tuple[type, ...]] = {
-    "env_id": (str,), "out": (str,), "demos": (str, type(None)), "preset": (str,), "env_workers": (int,),
+    "env_id": (str,), "out": (str,), "demos": (str, type(None)), "preset": (str,), "env_workers": (int, str),
     "require_final_success": (bool,), "progress": (bool,), "extra": (dict,),
 }  # fmt: skip
 
@@ -198,7 +198,8 @@ class TrainConfig:
     # running
     device: str = "cpu"  # "cpu", "cuda", "auto"
     torch_threads: int | None = None  # torch CPU threads (None: torch's default)
-    env_workers: int = 0  # collect in this many worker processes (0: in this one); same episodes either way
+    env_workers: int | str = "auto"  # collect in N worker processes (0: this one; auto: learner.cores); same episodes
+    phase_threads: str = "auto"  # "auto": each update phase at its faster of 1 and all threads (learner.cores)
     progress: bool = True  # a progress line an epoch on stderr
     extra: dict = field(default_factory=dict)  # free-form notes (e.g. the demo count); replaced, never edited
 
@@ -214,7 +215,7 @@ class TrainConfig:
             "expert_fraction_schedule": ("linear", "success", "constant"),
             "expert_fraction_floor": ("blend", "union", "none"), "device": ("cpu", "cuda", "auto"),
             "precision": PRECISIONS,
-            "q_filter_precision": (None, *PRECISIONS),
+            "q_filter_precision": (None, *PRECISIONS), "phase_threads": ("auto", "fixed"),
         }  # fmt: skip
         for name, allowed in choices.items():
             check_choice(name, getattr(self, name), allowed)
@@ -225,8 +226,10 @@ class TrainConfig:
             if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
                 want = " or ".join("None" if k is type(None) else k.__name__ for k in kinds)
                 raise ValueError(f"{name}={value!r} must be {want}")
-        if not 0 <= self.env_workers <= self.num_envs:
-            raise ValueError(f"env_workers={self.env_workers} must be 0 to num_envs ({self.num_envs})")
+        workers = self.env_workers
+        if workers != "auto" and (not isinstance(workers, int) or isinstance(workers, bool)
+                                  or not 0 <= workers <= self.num_envs):  # fmt: skip
+            raise ValueError(f"env_workers={workers!r} must be auto or 0 to num_envs ({self.num_envs})")
         return self
 
     def to_dict(self) -> dict:
@@ -303,6 +306,8 @@ def parse_override(text: str) -> tuple[str, object]:
     default = getattr(TrainConfig(), key)
     if raw.lower() in ("none", "null"):
         return key, None
+    if key == "env_workers":
+        return key, raw.lower() if raw.lower() == "auto" else int(raw)
     if isinstance(default, bool):
         if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
             raise ValueError(f"{key} needs true or false, got {raw!r}")
