@@ -130,7 +130,7 @@ def check_range(name: str, value, kind: type, lo: str, hi: str, optional: bool) 
 
 # The types of the settings that neither RANGES nor the choices in `validate` cover.
 _TYPES: dict[str, tuple[type, ...]] = {
-    "env_id": (str,), "out": (str,), "demos": (str, type(None)), "preset": (str,), "env_workers": (int, str),
+    "env_id": (str,), "out": (str,), "demos": (str, type(None)), "preset": (str,),
     "require_final_success": (bool,), "progress": (bool,), "extra": (dict,),
 }  # fmt: skip
 
