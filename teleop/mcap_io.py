@@ -785,6 +785,13 @@ class EpisodeSet:
     def __len__(self) -> int:
         return len(self.episodes)
 
+    def require(self, where, error=ValueError) -> list[Episode]:
+        """The episodes, or `error` naming `where` (and the first file's reason) when none loaded."""
+        if not self.episodes:
+            why = f" ({self.errors[0][1]})" if self.errors else ""
+            raise error(f"{where}: no readable demo files{why}")
+        return list(self.episodes)
+
     def __getitem__(self, i):
         return self.episodes[i]
 

@@ -192,10 +192,7 @@ def export_minari(
     if final.exists():
         raise ExportError(f"{final}: a dataset with id {dataset_id!r} exists already; pick another name or version")
     loaded = load_episodes(demo_dir)
-    eps = list(loaded.episodes)
-    if not eps:
-        why = f" ({loaded.errors[0][1]})" if loaded.errors else ""
-        raise ExportError(f"{demo_dir}: no readable demo files{why}")
+    eps = loaded.require(demo_dir, ExportError)
     env_ids = sorted({str(ep.metadata.get("env_id")) for ep in eps})
     if len(env_ids) != 1:
         raise ExportError(f"{demo_dir}: episodes of several envs ({', '.join(env_ids)}); export one env a dataset")

@@ -71,11 +71,7 @@ def write_video(
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file or folder")
-    loaded = load_episodes(p)
-    eps = list(loaded.episodes)
-    if not eps:
-        why = f" ({loaded.errors[0][1]})" if loaded.errors else ""
-        raise ValueError(f"{p}: no readable demo files{why}")
+    eps = load_episodes(p).require(p)
     if episode is not None:
         eps = [_pick(eps, episode, p)]
     out = Path(out)
