@@ -8,8 +8,8 @@ critic computes only the input gradients it needs and skips the critic's weight 
 critic step would discard). This times the update as shipped against the same update with a full
 backward, alternating round by round on FetchPush's sizes (obs 25, goal 3, action 4, 4 x 256), with and
 without DDPGfD's BC term, prints the medians and their ratio, and checks that both give the same weights.
-`--against relu-copy` instead times it against the same update with ReLUs that write a new tensor (the nets
-before issue 45; learner/networks.py now applies them in place).
+`--against relu-copy` instead times it against the same update with ReLUs that write a new tensor (as the nets
+were; learner/networks.py now applies them in place).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ synthetic recording (its slope per episode, by a linear fit, should be ~0: nothi
 but session.json's list of attempts).
 
     python benchmarks/memory.py                       # a 200 MB joint-stream CSV for 2 episodes; 100 episodes
-    python benchmarks/memory.py --episodes 1000       # the long synthetic recording of issue 43
+    python benchmarks/memory.py --episodes 1000       # a long synthetic recording (RSS slope per episode)
     python benchmarks/memory.py --file-mb 50 --skip-synthetic
 
 The file part runs `sagail record` in a subprocess and reads its peak RSS (`resource.getrusage` of the
@@ -119,7 +119,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--file-mb", type=float, default=200.0, help="size of the generated joint-stream file")
     p.add_argument("--file-episodes", type=int, default=2, help="episodes recorded from it")
-    p.add_argument("--episodes", type=int, default=100, help="episodes of the synthetic recording (1000: issue 43)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes of the synthetic recording")
     p.add_argument("--generator", default="grasp", help="synthetic generator")
     p.add_argument("--episode-length", type=int, default=100)
     p.add_argument("--skip-file", action="store_true")

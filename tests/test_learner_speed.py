@@ -1,4 +1,4 @@
-"""The learner's speed changes leave its numbers as they were (issue 45): the update against the code it
+"""The learner's speed changes leave its numbers as they were: the update against the code it
 replaced, thread counts, env workers chosen automatically, and the per-phase thread chooser."""
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def _batch(rng, n, obs=25, goal=3, act=4):
 
 
 def _reference_update(self: DDPG, batch, reward, is_demo=None) -> dict:
-    """DDPG.update as it was before issue 45 (commit ff904d5), line for line: the numbers to keep."""
+    """DDPG.update as it was before the in-place ReLUs and the once-normalised goal, line for line: the numbers
+    to keep."""
     dev = self.device
     o, g = self.norm_og(batch.o, batch.g)
     o2, _ = self.norm_og(batch.o2, batch.g)
