@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from learner.runs import read_config, read_metrics
+from learner.runs import last_epoch, read_config, read_metrics
 from shadowhand_env.files import atomic_write
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,8 +26,9 @@ def ship(run_dir: Path, to: Path) -> tuple[Path, int]:
     rows = read_metrics(run_dir)
     read_config(run_dir).validate()  # a record must load with this code
     dest = to / run_dir.name
-    if (dest / "metrics.csv").exists() and len(read_metrics(dest)) > len(rows):
-        raise ValueError(f"{dest} holds {len(read_metrics(dest))} epochs, {run_dir} only {len(rows)}")
+    shipped = last_epoch(dest)  # records number their epochs 1..n (tests/test_run_records.py)
+    if shipped > len(rows):
+        raise ValueError(f"{dest} holds {shipped} epochs, {run_dir} only {len(rows)}")
     config = json.loads((run_dir / "config.json").read_text())
     config["out"] = str(dest.resolve().relative_to(RESULTS))
     dest.mkdir(parents=True, exist_ok=True)
