@@ -4,6 +4,7 @@ the cluster path on two Ray nodes started on 127.0.0.1."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import os
@@ -223,21 +224,30 @@ def test_a_sweep_on_a_two_node_cluster_on_this_machine(tmp_path, demo_dir):
     def node(*extra):
         common = ["--num-cpus=1", "--node-ip-address=127.0.0.1", "--block", "--disable-usage-stats",
                   f"--dashboard-agent-listen-port={_free_port()}", f"--metrics-export-port={_free_port()}"]  # fmt: skip
-        log = open(tmp_path / f"node-{len(nodes)}.log", "w")
+        log = open(tmp_path / f"node-{next(started)}.log", "w")
         return subprocess.Popen([ray_bin, "start", *extra, *common], env=env, start_new_session=True,
                                 stdout=log, stderr=subprocess.STDOUT)  # fmt: skip
 
     nodes: list[subprocess.Popen] = []
+    started = itertools.count()
     try:
         nodes.append(node("--head", f"--port={port}", "--include-dashboard=false"))
         _wait_for(lambda: _gcs_up(port), 60, "the head node")
-        nodes.append(node(f"--address=127.0.0.1:{port}"))
-        spec = _spec(tmp_path / "sweep", demo_dir, seeds=(0, 1), sets=("epochs=3", "n_cycles=8"))
         probe = (f"import ray, time; ray.init(address='127.0.0.1:{port}', logging_level='ERROR')\n"
                  "alive = lambda: len([n for n in ray.nodes() if n['Alive']])\nt = time.time()\n"
-                 "while alive() < 2 and time.time() - t < 60: time.sleep(0.5)\nprint(alive())")  # fmt: skip
-        alive = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=120)
-        assert alive.stdout.strip().splitlines()[-1] == "2", alive.stderr[-2000:]
+                 "while alive() < 2 and time.time() - t < 90: time.sleep(0.5)\nprint(alive())")  # fmt: skip
+        # On a loaded machine a joining raylet can die waiting for its agent's ports (Ray's own start-up
+        # bound); a real operator runs `ray start` again, and so does this test, up to three times.
+        for _ in range(3):
+            nodes.append(node(f"--address=127.0.0.1:{port}"))
+            alive = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
+                                   timeout=180)  # fmt: skip
+            if (alive.stdout.strip().splitlines() or ["0"])[-1] == "2":
+                break
+            _kill_group(nodes.pop())
+        else:
+            raise AssertionError(f"the second node did not join in 3 tries: {alive.stderr[-2000:]}")
+        spec = _spec(tmp_path / "sweep", demo_dir, seeds=(0, 1), sets=("epochs=3", "n_cycles=8"))
         argv = [sys.executable, "-m", "sagail.cli", "sweep", *_cli(spec), "--address", f"127.0.0.1:{port}"]
         proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=240)
         assert proc.returncode == 0, proc.stderr[-2000:]
