@@ -39,6 +39,12 @@ def ship_records():
 
 
 @pytest.fixture(scope="session")
+def paper_claims():
+    """scripts/paper_claims.py as a module."""
+    return _script_module(ROOT / "scripts" / "paper_claims.py")
+
+
+@pytest.fixture(scope="session")
 def learnability_probe():
     """benchmarks/learnability_probe.py as a module."""
     return _script_module(ROOT / "benchmarks" / "learnability_probe.py")

@@ -1,0 +1,148 @@
+"""The paper's claims for its human-demo experiment, judged seed by seed from run records.
+
+    python scripts/paper_claims.py RUN_DIR [RUN_DIR ...] --budget 1500000 [--z 2]
+
+Runs are grouped into lines as `sagail compare` groups them (algorithm plus the settings in which runs of that
+algorithm differ, so a Goal-SAGAIL run with `trivial_return=-4` is its own line) and paired by seed. The budget
+is cut into stages: early (0-25%], intermediate (25-75%], late (75-100%], and the final level is the last 20%.
+A stage's value is the mean test success of the evaluations logged in it; it is only given when the run logged
+through the stage's end. Two runs of one seed are compared by their stage means: "ahead" when the difference is
+more than `--z` standard errors of a difference of two binomial rates (each over the stage's test episodes),
+"behind" below minus that, "level" otherwise.
+
+The claims, as this script reads them (each Goal-SAGAIL line is judged on its own):
+- C1 Goal-SAGAIL accelerates learning at all stages: ahead of DDPG+HER early and intermediate, not behind late;
+- C2 it stays well ahead of DDPGfD+HER and Goal-GAIL: ahead of each in every stage;
+- C3 DDPGfD+HER and Goal-GAIL are ahead of DDPG+HER in the intermediate stage;
+- C4 ... but end below it: behind DDPG+HER at the final level;
+- C5 DDPGfD+HER ends lowest: behind every other line at the final level;
+- C6 Goal-SAGAIL's final level matches DDPG+HER's: level or ahead at the final level.
+A claim holds in a seed when every comparison it needs does; "–" when a run it needs has not logged the stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections import defaultdict
+
+import numpy as np
+
+from learner.compare import variant_settings
+from learner.runs import read_config, read_metrics
+
+NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
+STAGES = {"early": (0.0, 0.25), "intermediate": (0.25, 0.75), "late": (0.75, 1.0), "final": (0.8, 1.0)}
+
+
+class StageMean:
+    """Mean test success over a stage and the number of test episodes behind it."""
+
+    def __init__(self, mean: float, episodes: int):
+        self.mean, self.episodes = mean, episodes
+
+    def __repr__(self) -> str:
+        return f"{self.mean:.2f}"
+
+
+def stage_means(rows: list[dict], test_episodes: int, budget: int) -> dict[str, StageMean | None]:
+    steps = np.array([int(r["env_steps"]) for r in rows])
+    success = np.array([float(r["success_rate"]) for r in rows])
+    out = {}
+    for stage, (a, b) in STAGES.items():
+        lo, hi = a * budget, b * budget
+        inside = (steps > lo) & (steps <= hi)
+        done = len(steps) and steps.max() >= hi
+        out[stage] = StageMean(float(success[inside].mean()), int(inside.sum()) * test_episodes) if done else None
+    return out
+
+
+def compare(a: StageMean | None, b: StageMean | None, z: float) -> str | None:
+    """ "ahead", "behind" or "level" for a against b; None when either is missing."""
+    if a is None or b is None:
+        return None
+    var = a.mean * (1 - a.mean) / a.episodes + b.mean * (1 - b.mean) / b.episodes
+    se = math.sqrt(max(var, 1e-12))
+    d = a.mean - b.mean
+    return "ahead" if d > z * se else "behind" if d < -z * se else "level"
+
+
+def claims(lines: dict[str, dict[int, dict]]) -> dict[str, list[tuple[str, str, str, set[str]]]]:
+    """Each claim as the comparisons it needs: (line a, line b, stage, verdicts of a against b that hold)."""
+    base, fd, gail = "DDPG+HER", "DDPGfD+HER", "Goal-GAIL"
+    out = {}
+    for s in [n for n in lines if n.startswith("Goal-SAGAIL")]:  # each Goal-SAGAIL line on its own
+        out[f"C1 {s} accelerates learning at all stages (vs {base})"] = [
+            (s, base, "early", {"ahead"}),
+            (s, base, "intermediate", {"ahead"}),
+            (s, base, "late", {"ahead", "level"}),
+        ]
+        for other in (fd, gail):
+            out[f"C2 {s} stays well ahead of {other}"] = [
+                (s, other, st, {"ahead"}) for st in ("early", "intermediate", "late")
+            ]
+        out[f"C6 {s}'s final level matches {base}'s"] = [(s, base, "final", {"level", "ahead"})]
+    for other in (fd, gail):
+        out[f"C3 {other} ahead of {base} in the intermediate stage"] = [(other, base, "intermediate", {"ahead"})]
+        out[f"C4 {other} ends below {base}"] = [(other, base, "final", {"behind"})]
+    out[f"C5 {fd} ends lowest"] = [(fd, other, "final", {"behind"}) for other in lines if other != fd]
+    return dict(sorted(out.items(), key=lambda kv: kv[0][:2]))  # claim order, each line's in turn
+
+
+def judge(lines: dict[str, dict[int, dict]], z: float) -> list[tuple[str, dict[int, tuple[bool | None, str]]]]:
+    """[(claim, {seed: (holds, evidence)})]; holds is None where a run the claim needs lacks the stage."""
+    seeds = sorted(set().union(*(set(v) for v in lines.values())))
+
+    def check(pairs: list[tuple[str, str, str, set[str]]], seed: int) -> tuple[bool | None, str]:
+        verdicts, evidence = [], []
+        for a, b, stage, ok in pairs:
+            va, vb = (lines.get(n, {}).get(seed, {}).get(stage) for n in (a, b))
+            v = compare(va, vb, z)
+            if v is None:
+                return None, "–"
+            verdicts.append(v in ok)
+            evidence.append(f"{stage} {va!r} vs {vb!r}: {v}")
+        return all(verdicts), "; ".join(evidence)
+
+    return [(claim, {seed: check(pairs, seed) for seed in seeds}) for claim, pairs in claims(lines).items()]
+
+
+def load_lines(run_dirs, budget: int) -> dict[str, dict[int, dict]]:
+    configs = [read_config(d) for d in run_dirs]
+    lines: dict[str, dict[int, dict]] = defaultdict(dict)
+    for d, cfg, settings in zip(run_dirs, configs, variant_settings(configs), strict=True):
+        name = f"{NAMES.get(cfg.algo, cfg.algo)} {settings}".strip()
+        if cfg.seed in lines[name]:
+            raise SystemExit(f"paper_claims: two runs of {name} with seed {cfg.seed} ({d})")
+        lines[name][cfg.seed] = stage_means(read_metrics(d), cfg.n_test_episodes, budget)
+    return dict(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("--budget", type=int, required=True, help="env steps of the whole run (the stages' 100%%)")
+    ap.add_argument("--z", type=float, default=2.0, help="standard errors a difference needs to count")
+    args = ap.parse_args(argv)
+    lines = load_lines(args.runs, args.budget)
+
+    print("| line | seed | " + " | ".join(f"{k} ({a:.0%}-{b:.0%}]" for k, (a, b) in STAGES.items()) + " |")
+    print("|---|---|" + "---|" * len(STAGES))
+    for name, seeds in lines.items():
+        for seed, means in sorted(seeds.items()):
+            cells = ["–" if m is None else f"{m.mean:.3f}" for m in means.values()]
+            print(f"| {name} | {seed} | " + " | ".join(cells) + " |")
+    print()
+    print("| claim | holds in | per seed |")
+    print("|---|---|---|")
+    for claim, per_seed in judge(lines, args.z):
+        known = {s: v for s, v in per_seed.items() if v[0] is not None}
+        holds = sum(v[0] for v in known.values())
+        text = "; ".join(f"s{s}: {'yes' if v[0] else 'no'} ({v[1]})" for s, v in known.items()) or "–"
+        count = f"{holds} of {len(known)} seeds" if known else "no seed yet"
+        print(f"| {claim} | {count} | {text} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
