@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import threading
 import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -236,26 +237,41 @@ ZSTD_LEVEL = 15
 FOXGLOVE_ZSTD_LEVEL = 6
 
 
-class _LeveledZstd:
-    """Stands in for the `zstandard` module inside mcap's writer, which offers no compression level."""
+class _ThreadLeveledZstd:
+    """Stands in for the `zstandard` module inside mcap's writer, which offers no compression level: a chunk is
+    compressed at the level its thread set with `_zstd_level`, else as mcap does (zstd's default level). The
+    level is per thread, so writers in other threads never take each other's."""
 
-    def __init__(self, level: int) -> None:
-        self._compressor = zstandard.ZstdCompressor(level=level)
+    def __init__(self) -> None:
+        self._local = threading.local()
 
     def compress(self, data: bytes) -> bytes:
-        return self._compressor.compress(data)
+        level = getattr(self._local, "level", None)
+        if level is None:
+            return zstandard.compress(data)
+        compressors = self._local.__dict__.setdefault("compressors", {})
+        if level not in compressors:  # a ZstdCompressor is not safe to share between threads
+            compressors[level] = zstandard.ZstdCompressor(level=level)
+        return compressors[level].compress(data)
+
+
+_ZSTD = _ThreadLeveledZstd()
+if getattr(mcap.writer, "zstandard", None) is not None:
+    mcap.writer.zstandard = _ZSTD
 
 
 class _zstd_level:
+    """Chunks this thread's mcap writers finish inside the block are compressed at `level`."""
+
     def __init__(self, level: int) -> None:
         self.level = level
 
     def __enter__(self) -> None:
-        self._saved = mcap.writer.zstandard
-        mcap.writer.zstandard = _LeveledZstd(self.level)
+        self._saved = getattr(_ZSTD._local, "level", None)
+        _ZSTD._local.level = self.level
 
     def __exit__(self, *exc) -> None:
-        mcap.writer.zstandard = self._saved
+        _ZSTD._local.level = self._saved
 
 
 class DemoWriter:

@@ -206,6 +206,38 @@ def test_same_content_same_bytes(tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
+def test_writers_in_threads_keep_their_own_compression_level():
+    """The level lives in a thread-local stand-in for mcap's zstandard: another thread entering and leaving its
+    own level while this one is compressing a chunk does not change this one's, and outside any level the
+    writer compresses as mcap does."""
+    import threading
+
+    import mcap.writer
+    import zstandard
+
+    from teleop.mcap_io import _zstd_level
+
+    data = np.random.default_rng(0).normal(size=20_000).tobytes()
+    entered, leave, left = threading.Event(), threading.Event(), threading.Event()
+
+    def other_level():
+        with _zstd_level(1):
+            entered.set()
+            leave.wait(30)
+        left.set()
+
+    t = threading.Thread(target=other_level)
+    t.start()
+    assert entered.wait(30)
+    with _zstd_level(15):
+        leave.set()  # the other thread leaves its level while this one holds 15
+        assert left.wait(30)
+        chunk = mcap.writer.zstandard.compress(data)
+    t.join()
+    assert chunk == zstandard.ZstdCompressor(level=15).compress(data)
+    assert mcap.writer.zstandard.compress(data) == zstandard.compress(data)
+
+
 def test_bad_files_are_named_and_the_rest_load(tmp_path):
     for i in range(3):
         write_episode(tmp_path / f"episode_{i:06d}.mcap", make_episode(seed=i), META)
