@@ -67,9 +67,16 @@ class FolderLock:
         self.path = self.folder / LOCK_FILE
         self._fd: int | None = None
 
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
     def acquire(self) -> FolderLock:
+        """Take the lock (creating the folder); a lock already held by this object is kept as it is."""
         import fcntl
 
+        if self._fd is not None:
+            return self
         self.folder.mkdir(parents=True, exist_ok=True)
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)

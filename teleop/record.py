@@ -133,8 +133,8 @@ def record(config: RecordConfig) -> RecordResult:
     """Record `config.episodes` attempted episodes (in total over the session) into `config.out_dir`."""
     cfg = config
     out = _check_config(cfg)
-    source, env, live = _open(cfg)  # bad input fails here, before anything is created under --out
     lock = FolderLock(out)
+    source, env, live = _open(cfg, lock)  # bad input fails here, before anything is created under --out
     try:
         _check_hold(cfg, env)
         lock.acquire()  # one writer per folder; the clean-up below is safe only under the lock
@@ -322,13 +322,15 @@ def _check_hold(cfg: RecordConfig, env) -> None:
         raise RecordError(f"--hold-steps {cfg.hold_steps} is longer than the episodes ({length} steps)")
 
 
-def _open(cfg: RecordConfig):
+def _open(cfg: RecordConfig, lock: FolderLock):
     """The source (opened: a file source parses its file here), the env and, for a steered session, the
     operator's loop. A live source connects last, once everything slow (the env, a viewer) is up, so its
-    first frames are not a backlog the session starts behind."""
+    first frames are not a backlog the session starts behind; it takes the folder's lock first, since it
+    starts writing the stream it receives into the folder as soon as it connects."""
     load_sources()
     source = make_source(cfg.source, **cfg.source_kwargs)  # SourceError: unknown name, bad kwargs
     env = live = None
+    created = not lock.folder.exists()
     try:
         if not source.realtime:
             source.open()
@@ -336,6 +338,7 @@ def _open(cfg: RecordConfig):
         if _steered(cfg, source):
             live = _open_live(cfg, source, env)
         if source.realtime:
+            lock.acquire()
             source.open()
     except BaseException:
         if live is not None:
@@ -343,8 +346,19 @@ def _open(cfg: RecordConfig):
         if env is not None:
             env.close()
         source.close()
+        if lock.held:
+            lock.release()
+            if created:
+                _remove_if_empty(lock.folder)
         raise
     return source, env, live
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:  # something else was written there: keep it
+        pass
 
 
 def _judge(ep: Episode, attempt: int, seed: int, stream_episode: int | None, hold_steps: int, env=None) -> Attempt:
