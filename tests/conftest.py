@@ -45,6 +45,12 @@ def paper_claims():
 
 
 @pytest.fixture(scope="session")
+def best_policy():
+    """scripts/best_policy.py as a module."""
+    return _script_module(ROOT / "scripts" / "best_policy.py")
+
+
+@pytest.fixture(scope="session")
 def learnability_probe():
     """benchmarks/learnability_probe.py as a module."""
     return _script_module(ROOT / "benchmarks" / "learnability_probe.py")
