@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 from array import array
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -341,6 +342,7 @@ class LeapRecording:
     metadata: dict = field(default_factory=dict)
     nan_frames: int = 0
     nan_hands: int = 0
+    dropped: list[int] = field(default_factory=list)  # per frame: hands dropped for NaN positions
 
     @property
     def fps(self) -> float:
@@ -415,6 +417,7 @@ def _add_frame(rec: LeapRecording, where: str, d: dict, keep_raw: bool) -> None:
     if why is not None:
         raise SourceError(f"{rec.path}: {where}: {why}")
     rec.frames.append(frame)
+    rec.dropped.append(dropped)
     rec.nan_hands += dropped
     rec.nan_frames += dropped > 0
 
@@ -469,9 +472,10 @@ def parse_stream_message(text: str) -> dict | None:
     return msg
 
 
-def _parse_stream(path, text: str, keep_raw: bool) -> LeapRecording:
-    rec = LeapRecording(str(path), [], "stream", None, {"protocolVersion": PROTOCOL_VERSION})
-    for lineno, line in enumerate(text.splitlines(), 1):
+def _stream_dicts(path, lines: Iterable[str]) -> Iterator[tuple[str, dict]]:
+    """(where, frame dict) for each frame of a WebSocket capture's lines; bad lines are SourceErrors."""
+    n = 0
+    for lineno, line in enumerate(lines, 1):
         if not line.strip():
             continue
         try:
@@ -482,8 +486,95 @@ def _parse_stream(path, text: str, keep_raw: bool) -> LeapRecording:
             raise SourceError(f"{path}: line {lineno}: {exc or type(exc).__name__}") from None
         if d is None:
             continue
-        _add_frame(rec, f"line {lineno} (frame {len(rec.frames)})", d, keep_raw)
+        yield f"line {lineno} (frame {n})", d
+        n += 1
+
+
+def _parse_stream(path, text: str, keep_raw: bool) -> LeapRecording:
+    rec = LeapRecording(str(path), [], "stream", None, {"protocolVersion": PROTOCOL_VERSION})
+    for where, d in _stream_dicts(path, text.splitlines()):
+        _add_frame(rec, where, d, keep_raw)
     return _finish(rec)
+
+
+def _file_lines(path: Path) -> Iterator[str]:
+    try:
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                yield line.rstrip("\r\n")  # as str.splitlines gives them, so errors name the same line
+    except FileNotFoundError:
+        raise SourceError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SourceError(f"{path}: cannot read ({exc})") from None
+
+
+def is_stream_file(path: str | Path) -> bool:
+    """A WebSocket capture (a JSON object a line, the first a header or a frame), which can be read line by
+    line; anything else (a playback file, lz-compressed or not) is parsed whole."""
+    for line in _file_lines(Path(path)):
+        if not line.strip():
+            continue
+        try:
+            first = json.loads(line)
+        except (json.JSONDecodeError, RecursionError):
+            return False  # a multi-line (pretty-printed) document, or base64
+        return isinstance(first, dict) and "frames" not in first and ("version" in first or "hands" in first
+                                                                        or "timestamp" in first)  # fmt: skip
+    return False
+
+
+def stream_frames(path: str | Path, keep_raw: bool = True) -> Iterator[tuple[HandFrame, int]]:
+    """(frame, hands dropped for NaN positions) of a WebSocket capture, read a line at a time: memory does
+    not grow with the capture's length. `check_stream` first, so no error surfaces half-way."""
+    path = Path(path)
+    for where, d in _stream_dicts(path, _file_lines(path)):
+        why = frame_problem(d)
+        if why is None:
+            try:
+                yield frame_from_dict(d, keep_raw)
+                continue
+            except (TypeError, ValueError, AttributeError, OverflowError) as exc:
+                why = f"malformed ({type(exc).__name__}: {(str(exc).splitlines() or [''])[0][:120]})"
+        raise SourceError(f"{path}: {where}: {why}")
+
+
+@dataclass
+class StreamSummary:
+    """What `check_stream` learns of a capture in one pass, keeping no frame."""
+
+    frames: int
+    sides: set[str]
+    first_us: int
+    last_us: int
+    nan_frames: int
+    nan_hands: int
+
+    @property
+    def fps(self) -> float:
+        span = self.last_us - self.first_us
+        return (self.frames - 1) * 1e6 / span if self.frames > 1 and span > 0 else 0.0
+
+
+def check_stream(path: str | Path) -> StreamSummary:
+    """Validate every line of a WebSocket capture (the errors `load_recording` gives) and summarise it."""
+    path = Path(path)
+    n = nan_frames = nan_hands = 0
+    sides: set[str] = set()
+    first = last = 0
+    any_hand = False
+    for frame, dropped in stream_frames(path, keep_raw=False):
+        first = frame.timestamp_us if n == 0 else first
+        last, n = frame.timestamp_us, n + 1
+        nan_hands += dropped
+        nan_frames += dropped > 0
+        any_hand = any_hand or bool(frame.hands)
+        sides.update(h.side for h in frame.hands)
+    if n == 0:
+        raise SourceError(f"{path}: no frames")
+    if not any_hand:
+        what = "no usable hands: every hand of the" if nan_hands else "no hands in any of the"
+        raise SourceError(f"{path}: {what} {n} frames" + (" has NaN positions" if nan_hands else ""))
+    return StreamSummary(n, sides, first, last, nan_frames, nan_hands)
 
 
 # ------------------------------------------------------------------------------------------- packing

@@ -175,6 +175,55 @@ def test_replay_two_hands_and_the_wrong_side():
         make_source("leap-replay", path=FIXTURES / "grasp-0.1.json.lz", hand="middle")
 
 
+def test_a_long_capture_replays_a_line_at_a_time(tmp_path):
+    """A WebSocket capture is checked in one pass and then read a line at a time: the frames equal those the
+    whole-file parser gives, and the memory held does not grow with the capture's length."""
+    import tracemalloc
+
+    header, frames = json.dumps({"version": 6}), fixture_lines(FIXTURES / "claps-stream.jsonl")
+
+    def capture(name, repeats):
+        lines = [header]
+        for k in range(repeats):
+            for line in frames:
+                d = json.loads(line)
+                d["timestamp"] += k * 1_000_000
+                d["id"] += k * 10_000
+                lines.append(json.dumps(d))
+        path = tmp_path / name
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    def replay_peak(path):
+        tracemalloc.start()
+        with make_source("leap-replay", path=path, hand="left") as src:
+            n = sum(1 for _ in iter(src.read, None))
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        return n, peak, src.stats
+
+    short, long = capture("short.jsonl", 2), capture("long.jsonl", 40)
+    replay_peak(long)  # first-use allocations (parsers, caches) out of the way
+    n_short, peak_short, _ = replay_peak(short)
+    n_long, peak_long, stats = replay_peak(long)
+    assert n_long == 20 * n_short and stats["frames"] == n_long and stats["format"] == "stream"
+    assert peak_long < 2 * peak_short, (peak_short, peak_long)  # 20x the frames, not 20x the memory
+    whole = load_recording(long)
+    with make_source("leap-replay", path=long, hand="left") as src:
+        got = list(iter(src.read, None))
+    assert [f.timestamp_us for f in got] == [f.timestamp_us for f in whole.frames]
+    for a, b in zip(got, whole.frames, strict=True):
+        assert np.array_equal(a.hand("left").palm_position, b.hand("left").palm_position)
+        digits = zip(a.hand("left").digits, b.hand("left").digits, strict=True)
+        assert all(np.array_equal(x.joints, y.joints, equal_nan=True) for x, y in digits)
+    assert stats["fps"] == round(whole.fps, 2)
+    bad = long.read_text().splitlines()
+    bad[500] = bad[500][:-3]
+    long.write_text("\n".join(bad) + "\n")
+    with pytest.raises(SourceError, match="line 501 column"):  # found before the first frame is handed out
+        make_source("leap-replay", path=long, hand="left").open()
+
+
 @needs_shared
 def test_replay_real_two_hand_recording():
     for side in ("left", "right"):

@@ -6,6 +6,7 @@ resampler (teleop.timing) puts them on control ticks.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,42 +37,45 @@ class LeapReplay(Source):
         super().__init__()
         self.path = Path(config.path)
         self.hand = check_side(config.hand)
-        self.recording: leap.LeapRecording | None = None
-        self._i = 0
+        self._frames: Iterator[tuple[HandFrame, int]] | None = None
         self._hold = HandHold(config.hand)
 
     def open(self) -> None:
-        if self.recording is None:
-            rec = leap.load_recording(self.path)
-            if self.hand not in rec.sides():
-                seen = ", ".join(sorted(rec.sides()))
+        if self._frames is None:
+            if leap.is_stream_file(self.path):  # a capture can run for hours: checked, then read a line at a time
+                info = leap.check_stream(self.path)
+                sides, fps, fmt = info.sides, info.fps, "stream"
+                first_us, last_us = info.first_us, info.last_us
+                frames = leap.stream_frames(self.path)
+            else:
+                rec = leap.load_recording(self.path)  # a playback file: small, and it is one document
+                sides, fps = rec.sides(), rec.fps
+                fmt = rec.format_version if rec.kind == "playback" else "stream"
+                first_us, last_us = rec.frames[0].timestamp_us, rec.frames[-1].timestamp_us
+                frames = zip(rec.frames, rec.dropped, strict=True)
+            if self.hand not in sides:
+                seen = ", ".join(sorted(sides))
                 raise SourceError(f"{self.path}: no {self.hand} hand in the recording (hands seen: {seen})")
-            self.recording = rec
-            self.stats.update(
-                frames=0,
-                missing_hand=0,
-                nan_frames=0,
-                fps=round(rec.fps, 2),
-                format=rec.format_version if rec.kind == "playback" else "stream",
-                duration_s=round((rec.frames[-1].timestamp_us - rec.frames[0].timestamp_us) / 1e6, 3),
-            )
+            self._frames = iter(frames)
+            self.stats.update(frames=0, missing_hand=0, nan_frames=0, fps=round(fps, 2), format=fmt,
+                              duration_s=round((last_us - first_us) / 1e6, 3))  # fmt: skip
         super().open()
 
     def read(self, observation=None) -> HandFrame | None:
-        if self.recording is None:
+        if self._frames is None:
             self.open()
-        if self._i >= len(self.recording.frames):
+        item = next(self._frames, None)
+        if item is None:
             return None
-        raw = self.recording.frames[self._i]
-        self._i += 1
+        raw, dropped = item
         frame = self._hold(raw)
         self.stats["frames"] += 1
         self.stats["missing_hand"] = self._hold.missing
-        if raw.raw is not None and _had_nan(raw):
-            self.stats["nan_frames"] += 1
+        self.stats["nan_frames"] += dropped > 0
         return frame
 
-
-def _had_nan(frame: HandFrame) -> bool:
-    """The parser dropped a hand of this frame for NaN positions (its raw dict has more hands)."""
-    return len(frame.raw.get("hands") or ()) > len(frame.hands)
+    def close(self) -> None:
+        close = getattr(self._frames, "close", None)
+        if close is not None:  # a capture read line by line: its file
+            close()
+        super().close()
