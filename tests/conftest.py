@@ -51,6 +51,12 @@ def best_policy():
 
 
 @pytest.fixture(scope="session")
+def trivial_check():
+    """scripts/trivial_check.py as a module."""
+    return _script_module(ROOT / "scripts" / "trivial_check.py")
+
+
+@pytest.fixture(scope="session")
 def learnability_probe():
     """benchmarks/learnability_probe.py as a module."""
     return _script_module(ROOT / "benchmarks" / "learnability_probe.py")
