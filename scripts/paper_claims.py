@@ -18,6 +18,10 @@ The claims, as this script reads them (each Goal-SAGAIL line is judged on its ow
 - C5 DDPGfD+HER ends lowest: behind every other line at the final level;
 - C6 Goal-SAGAIL's final level matches DDPG+HER's: level or ahead at the final level.
 A claim holds in a seed when every comparison it needs does; "–" when a run it needs has not logged the stage.
+
+A second table gives success at 25/50/75/100% of the budget (each the mean over the 10% of the budget before
+it: ~37 evaluations, not one) and the env steps at which a 10-evaluation running mean first reaches each level,
+per run and as mean ± std over a line's seeds (a mean of steps only where every seed got there).
 """
 
 from __future__ import annotations
@@ -33,6 +37,9 @@ from learner.runs import read_config, read_metrics
 
 NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
 STAGES = {"early": (0.0, 0.25), "intermediate": (0.25, 0.75), "late": (0.75, 1.0), "final": (0.8, 1.0)}
+MARKS = {"25%": (0.15, 0.25), "50%": (0.4, 0.5), "75%": (0.65, 0.75), "100%": (0.9, 1.0)}  # the last 10% before each
+LEVELS = (0.2, 0.3, 0.4)
+RUNNING = 10  # evaluations in the running mean that decides when a level is reached
 
 
 class StageMean:
@@ -45,11 +52,11 @@ class StageMean:
         return f"{self.mean:.2f}"
 
 
-def stage_means(rows: list[dict], test_episodes: int, budget: int) -> dict[str, StageMean | None]:
+def stage_means(rows: list[dict], test_episodes: int, budget: int, windows=None) -> dict[str, StageMean | None]:
     steps = np.array([int(r["env_steps"]) for r in rows])
     success = np.array([float(r["success_rate"]) for r in rows])
     out = {}
-    for stage, (a, b) in STAGES.items():
+    for stage, (a, b) in (windows or STAGES).items():
         lo, hi = a * budget, b * budget
         inside = (steps > lo) & (steps <= hi)
         done = len(steps) and steps.max() >= hi
@@ -107,6 +114,45 @@ def judge(lines: dict[str, dict[int, dict]], z: float) -> list[tuple[str, dict[i
     return [(claim, {seed: check(pairs, seed) for seed in seeds}) for claim, pairs in claims(lines).items()]
 
 
+def steps_to_level(rows: list[dict], level: float, running: int = RUNNING) -> int | None:
+    """First env-step count at which the mean of the last `running` evaluations reaches `level`."""
+    success = np.array([float(r["success_rate"]) for r in rows])
+    if len(success) < running:
+        return None
+    means = np.convolve(success, np.ones(running) / running, mode="valid")
+    hit = np.flatnonzero(means >= level - 1e-9)
+    return int(rows[hit[0] + running - 1]["env_steps"]) if len(hit) else None
+
+
+def mark_rows(run_dirs, budget: int) -> list[list[str]]:
+    """Per run, then per line (mean ± std over its seeds): success over the 10% of the budget before each
+    mark, and env steps to each level (a 10-evaluation running mean)."""
+    configs = [read_config(d) for d in run_dirs]
+    per_line: dict[str, list[tuple[list, list]]] = defaultdict(list)
+    out = []
+    for d, cfg, settings in zip(run_dirs, configs, variant_settings(configs), strict=True):
+        name = f"{NAMES.get(cfg.algo, cfg.algo)} {settings}".strip()
+        rows = read_metrics(d)
+        marks = [m.mean if m else None for m in stage_means(rows, cfg.n_test_episodes, budget, MARKS).values()]
+        reach = [steps_to_level(rows, lv) for lv in LEVELS]
+        per_line[name].append((marks, reach))
+        out.append([name, str(cfg.seed), f"{int(rows[-1]['env_steps']):,}" if rows else "0"]
+                   + ["–" if m is None else f"{m:.2f}" for m in marks]
+                   + ["–" if r is None else f"{r:,}" for r in reach])  # fmt: skip
+    for name, runs in per_line.items():
+        if len(runs) < 2:
+            continue
+        cells = [f"{name} (mean ± std)", f"{len(runs)} seeds", ""]
+        for k in range(len(MARKS)):
+            vals = [m[k] for m, _ in runs]
+            cells.append("–" if None in vals else f"{np.mean(vals):.2f} ± {np.std(vals):.2f}")
+        for k in range(len(LEVELS)):
+            vals = [r[k] for _, r in runs]
+            cells.append("–" if None in vals else f"{np.mean(vals):,.0f}")
+        out.append(cells)
+    return out
+
+
 def load_lines(run_dirs, budget: int) -> dict[str, dict[int, dict]]:
     configs = [read_config(d) for d in run_dirs]
     lines: dict[str, dict[int, dict]] = defaultdict(dict)
@@ -132,6 +178,12 @@ def main(argv=None) -> int:
         for seed, means in sorted(seeds.items()):
             cells = ["–" if m is None else f"{m.mean:.3f}" for m in means.values()]
             print(f"| {name} | {seed} | " + " | ".join(cells) + " |")
+    print()
+    head = ["line", "seed", "env steps"] + [f"@{k}" for k in MARKS] + [f"steps to {lv:g}" for lv in LEVELS]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for cells in mark_rows(args.runs, args.budget):
+        print("| " + " | ".join(cells) + " |")
     print()
     print("| claim | holds in | per seed |")
     print("|---|---|---|")

@@ -66,3 +66,14 @@ def test_a_stage_not_yet_logged_leaves_the_claim_open_and_variants_are_own_lines
     assert paper_claims.main([*runs, "--budget", "20000"]) == 0
     out = capsys.readouterr().out
     assert "| DDPG+HER | 0 | 0.000 | – | – | – |" in out and "no seed yet" in out
+
+
+def test_marks_and_steps_to_levels(tmp_path, paper_claims):
+    runs = [run(tmp_path, "ddpg-her", 0, [0.0, 0.2, 0.6, 0.9]), run(tmp_path, "ddpg-her", 1, [0.0, 0.2, 0.6, 0.7])]
+    rows = paper_claims.mark_rows(runs, 20_000)
+    # marks: the mean over the 10% before 25/50/75/100%; levels: a 10-evaluation running mean
+    # (epochs 3-12 average 0.22, 5-14 0.34, 6-15 0.40)
+    assert rows[0] == ["DDPG+HER", "0", "20,000", "0.00", "0.20", "0.60", "0.90", "12,000", "14,000", "15,000"]
+    assert rows[1][3:7] == ["0.00", "0.20", "0.60", "0.70"]
+    assert rows[2][:2] == ["DDPG+HER (mean ± std)", "2 seeds"] and rows[2][6] == "0.80 ± 0.10"
+    assert rows[2][7:] == ["12,000", "14,000", "15,000"]
