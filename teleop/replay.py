@@ -177,7 +177,9 @@ def resimulate(ep: Episode, name: str = "episode") -> ResimResult:
     """Replay the recorded actions in a fresh env reset like the recorder did, and compare states.
 
     The recorder resets with the seed alone when that yields the stored initial and goal orientations
-    (options would re-normalise them, which can move the last bit); so do we, else we pass them.
+    (options would re-normalise them, which can move the last bit); so do we, else we pass them. A file
+    whose first state the seed alone reproduces exactly (a policy's rollout stores the settled orientation
+    at t = 0 as its initial one, not the spawn orientation) is re-simulated from that reset too.
     """
     import gymnasium as gym
 
@@ -195,8 +197,14 @@ def resimulate(ep: Episode, name: str = "episode") -> ResimResult:
         init = np.asarray(env.unwrapped.initial_quat).tolist() if hasattr(env.unwrapped, "initial_quat") else None
         want_i, want_g = md.get("initial_quat"), md.get("goal_quat")
         options = None
-        if (want_i is not None and list(want_i) != init) or (
-            want_g is not None and list(want_g) != np.asarray(obs["desired_goal"][3:7]).tolist()
+        same_start = len(ep.desired_goals) > 0 and all(
+            np.array_equal(np.asarray(a, np.float64), np.asarray(b, np.float64))
+            for a, b in ((obs["observation"], ep.observations[0]), (obs["achieved_goal"], ep.achieved_goals[0]),
+                         (obs["desired_goal"], ep.desired_goals[0]))
+        )  # fmt: skip
+        if not same_start and (
+            (want_i is not None and list(want_i) != init)
+            or (want_g is not None and list(want_g) != np.asarray(obs["desired_goal"][3:7]).tolist())
         ):
             options = {k: [float(x) for x in v] for k, v in (("initial_quat", want_i), ("goal_quat", want_g)) if v}
             obs, _ = env.reset(seed=int(seed), options=options)

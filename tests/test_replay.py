@@ -271,6 +271,17 @@ def test_resim_reproduces_the_file_and_detects_a_change(demo_dir, tmp_path):
     assert r.max_observation_deviation == pytest.approx(1e-3) and (r.worst_step, r.worst_component) == (7, 3)
 
 
+def test_resim_of_a_policy_rollout_resets_from_its_seed(tmp_path):
+    """A policy's rollout (`sagail evaluate --record`) stores the orientation at t = 0 as its initial one, not
+    the spawn orientation; its seed alone reproduces the first state, so that is the reset re-simulated."""
+    ep = run_env(5, 30)
+    meta = dict(ep.metadata, initial_quat=ep.achieved_goals[0, 3:7].tolist())  # as learner.rollout writes it
+    path = write_episode(tmp_path / "policy.mcap", Episode(ep.observations, ep.achieved_goals, ep.desired_goals,
+                                                           ep.actions, ep.rewards, ep.successes, meta))  # fmt: skip
+    r = resimulate(read_episode(path))
+    assert r.max_deviation == 0.0 and not r.reset_with_options
+
+
 def test_cli_save_and_resim(demo_dir, tmp_path, capsys):
     out = tmp_path / "cli.rrd"
     assert main(["replay", str(demo_dir), "--episode", "1", "--save", str(out)]) == 0
