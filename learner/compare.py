@@ -54,9 +54,21 @@ def variant_labels(configs: list) -> list[str]:
     return [f"{c.algo} {v}".strip() for c, v in zip(configs, variant_settings(configs), strict=True)]
 
 
-def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
-    """(env id, line label) -> [(seed, env steps, success, wall time)] over the given run folders."""
-    groups = defaultdict(list)
+def running_mean(y: np.ndarray, k: int) -> np.ndarray:
+    """Mean of the last k values at each point (fewer at the start): a few-episode evaluation's noise spread
+    over k of them, nothing shifted forward in time."""
+    if k <= 1:
+        return y
+    c = np.cumsum(np.concatenate([[0.0], y]))
+    i = np.arange(1, len(y) + 1)
+    lo = np.maximum(0, i - k)
+    return (c[i] - c[lo]) / (i - lo)
+
+
+def load_groups(run_dirs, smooth: int = 1) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
+    """(env id, line label) -> [(seed, env steps, success, wall time)] over the given run folders; with
+    `smooth` > 1 each run's success is its running mean over that many evaluations."""
+    groups, named = defaultdict(list), defaultdict(list)
     configs = [read_config(d) for d in run_dirs]
     for d, cfg, label in zip(run_dirs, configs, variant_labels(configs), strict=True):
         if not (Path(d) / "metrics.csv").exists():
@@ -65,9 +77,14 @@ def load_groups(run_dirs) -> dict[tuple[str, str], list[tuple[int, np.ndarray, n
         if not rows:
             raise ValueError(f"{d}/metrics.csv has no epochs yet")
         steps = np.array([float(r["env_steps"]) for r in rows])
-        success = np.array([float(r["success_rate"]) for r in rows])
+        success = running_mean(np.array([float(r["success_rate"]) for r in rows]), smooth)
         wall = float(rows[-1].get("wall_time_s") or "nan")
+        same = [str(o) for o, (seed, *_) in zip(named[(cfg.env_id, label)], groups[(cfg.env_id, label)], strict=True)
+                if seed == cfg.seed]  # fmt: skip
+        if same:  # a record and its live folder, say: one seed counted twice would halve the spread
+            raise ValueError(f"{d} and {same[0]} are both {label} seed {cfg.seed} on {cfg.env_id}; give one of them")
         groups[(cfg.env_id, label)].append((cfg.seed, steps, success, wall))
+        named[(cfg.env_id, label)].append(d)
     return dict(groups)
 
 
@@ -127,15 +144,17 @@ def demo_level(demos) -> float:
     return float(np.mean([bool(ep.successes[-1]) for ep in episodes]))
 
 
-def compare_runs(run_dirs, out: str | Path, demos: str | Path | None = None) -> tuple[list[dict], Path]:
+def compare_runs(run_dirs, out: str | Path, demos: str | Path | None = None,
+                 smooth: int = 1) -> tuple[list[dict], Path]:  # fmt: skip
     """summary.csv and compare.png (one panel per env; mean ± std over seeds; with `demos`, their success
-    level as a dashed line, as the paper draws its expert)."""
+    level as a dashed line, as the paper draws its expert; with `smooth`, curves and table from each run's
+    running mean over that many evaluations)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    table = summarize(load_groups(run_dirs))
+    table = summarize(load_groups(run_dirs, smooth))
     level = demo_level(demos) if demos is not None else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

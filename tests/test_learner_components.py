@@ -513,6 +513,26 @@ def test_compare_draws_the_demos_level_and_reads_the_curve_at_75_percent(tmp_pat
     assert plot.exists() and "at_75%" in (tmp_path / "summary.csv").read_text().splitlines()[0]
 
 
+def test_compare_smooths_each_run_over_its_last_k_evaluations(tmp_path):
+    """--smooth K: each run's curve is the mean of its last K evaluations (fewer at the start), then the
+    seeds are averaged; K = 1 is the curve as logged."""
+    from pathlib import Path
+
+    from learner.compare import running_mean
+    from sagail.cli import main
+
+    y = np.array([0.0, 0.6, 0.3, 0.9, 0.0])
+    assert np.allclose(running_mean(y, 3), [0.0, 0.3, 0.3, 0.6, 0.4]) and running_mean(y, 1) is y
+    root = Path(__file__).resolve().parents[1]
+    run = root / "docs" / "results" / "runs" / "learnability" / "ShadowHandBlockRotateZ-v0" / "ddpg-her-s0"
+    (raw,), _ = compare_runs([run], tmp_path / "raw")
+    (smooth,), _ = compare_runs([run], tmp_path / "smooth", smooth=10)
+    success = np.array([float(r["success_rate"]) for r in read_metrics(run)])
+    assert np.allclose(raw["mean"], success) and np.allclose(smooth["mean"], running_mean(success, 10))
+    assert smooth["final_mean"] == pytest.approx(success[-10:].mean())
+    assert main(["compare", str(run), "--smooth", "0", "--out", str(tmp_path / "x")]) == 2
+
+
 def test_compare_lines_split_by_settings_that_change_learning():
     runs = [
         TrainConfig(algo="goal-sagail", seed=0, out="a", torch_threads=2),
@@ -539,3 +559,16 @@ def test_steps_label_keeps_plot_ticks_short():
     assert [steps_label(x) for x in (0, 500, 20_000, 200_000, 1_000_000, 1_200_000)] == [
         "0", "500", "20k", "200k", "1M", "1.2M"
     ]  # fmt: skip
+
+
+def test_compare_refuses_one_seed_of_a_line_given_twice(tmp_path):
+    """A shipped record and its live run folder are the same seed: counted as two, they would halve the spread."""
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    run = root / "docs" / "results" / "runs" / "learnability" / "ShadowHandBlockRotateZ-v0" / "ddpg-her-s0"
+    copy = tmp_path / "copy"
+    shutil.copytree(run, copy)
+    with pytest.raises(ValueError, match="are both ddpg-her seed 0 on ShadowHandBlockRotateZ-v0"):
+        compare_runs([run, copy], tmp_path / "out")
