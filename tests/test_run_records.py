@@ -69,7 +69,7 @@ LINES = {
     "HandManipulateBlockRotateXYZ-v1": {"ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail"},
     "HandManipulateBlockRotateZ-v1": {"ddpg-her"},  # section 1.1: the learnability check
     "ShadowHandBlockRotateZ-v0": {  # 1.1, and the four methods of 1.2 (the records reached so far)
-        "ddpg-her", "ddpgfd-her", "goal-sagail (trivial_return=-4.0)", "goal-sagail (trivial_return=None)",
+        "ddpg-her", "ddpgfd-her", "goal-gail", "goal-sagail (trivial_return=-4.0)", "goal-sagail (trivial_return=None)",
     },
     "ShadowHandBlockRotateZEarlierPhysics-v0": {"ddpg-her"},
 }  # fmt: skip
