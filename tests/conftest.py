@@ -1,5 +1,8 @@
+import contextlib
 import importlib.util
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -18,6 +21,26 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"shared data folder not present at {SHARED}")
     return SHARED
+
+
+@pytest.fixture
+def lock_holder():
+    """Another process holding a folder's `FolderLock`, as a running writer would: `with lock_holder(DIR) as pid:`."""
+
+    @contextlib.contextmanager
+    def hold(folder):
+        code = f"import time; from shadowhand_env.files import FolderLock; FolderLock({str(folder)!r}).acquire(); "
+        code += "print('held', flush=True); time.sleep(60)"
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
+        try:
+            assert holder.stdout.readline().strip() == "held"
+            yield holder.pid
+        finally:
+            holder.kill()
+            holder.wait()
+
+    return hold
 
 
 @pytest.fixture(scope="session")

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,25 +31,17 @@ def run_dir(tmp_path_factory):
 # ------------------------------------------------------------------------------------------- concurrency
 
 
-def test_a_second_writer_is_refused_and_a_live_partial_survives(tmp_path, run_dir):
+def test_a_second_writer_is_refused_and_a_live_partial_survives(tmp_path, run_dir, lock_holder):
     out = tmp_path / "o"
     out.mkdir()
     live = out / "episode_000000.mcap.partial"  # the running writer's episode in progress
     live.write_bytes(b"being written")
-    code = f"import time; from shadowhand_env.files import FolderLock; FolderLock({str(out)!r}).acquire(); "
-    code += "print('held', flush=True); time.sleep(60)"
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with lock_holder(out) as pid:
         rc, err = run_cli(*SYNTH, "--out", out, "--episodes", 1)
-        assert rc == 2 and f"{out} is in use by pid {holder.pid}" in one_line(err)
+        assert rc == 2 and f"{out} is in use by pid {pid}" in one_line(err)
         rc, err = run_cli(*SYNTH, "--out", out, "--episodes", 1, "--resume")
         assert rc == 2 and "in use" in one_line(err)
         assert live.read_bytes() == b"being written"  # the clean-up waits for the lock
-    finally:
-        holder.kill()
-        holder.wait()
     assert run_cli(*SYNTH, "--out", out, "--episodes", 1, "--resume")[0] == 0  # the kernel freed the lock
     assert not live.exists() and not (out / ".lock").exists()
 

@@ -256,30 +256,19 @@ def test_controls_file_and_words(tmp_path):
     assert (c.poll(), c.poll()) == ("pause", "resume")
 
 
-def test_a_second_live_recorder_is_refused_before_it_touches_the_stream_being_saved(tmp_path, capsys):
+def test_a_second_live_recorder_is_refused_before_it_touches_the_stream_being_saved(tmp_path, capsys, lock_holder):
     """The first recorder writes the stream it receives into the folder from the moment it connects; a second
     one on the same folder is refused by the lock before it connects, so the first's capture is untouched and
     an empty folder it created is not left behind."""
-    import subprocess
-    import sys
-
     out = tmp_path / "s"
     out.mkdir()
     capture = out / "leap-stream.jsonl.partial"  # the running recorder's stream in progress
     capture.write_text('{"version": 6}\n{"id": 1}\n')
-    code = f"import time; from shadowhand_env.files import FolderLock; FolderLock({str(out)!r}).acquire(); "
-    code += "print('held', flush=True); time.sleep(60)"
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with lock_holder(out) as pid:
         with leap_server(real_lines(2.0), speed=1.0) as url:
             rc = main(["record", *COMMON, "--url", url, "--out", str(out), "--display", "none"])
-        assert rc == 2 and f"{out} is in use by pid {holder.pid}" in capsys.readouterr().err
+        assert rc == 2 and f"{out} is in use by pid {pid}" in capsys.readouterr().err
         assert capture.read_text() == '{"version": 6}\n{"id": 1}\n'
-    finally:
-        holder.kill()
-        holder.wait()
     fresh = tmp_path / "new"
     rc = main(["record", *COMMON, "--url", "ws://127.0.0.1:9/v6.json", "--out", str(fresh), "--display", "none"])
     assert rc == 2 and not fresh.exists()  # nothing to connect to: the folder it made is gone again
