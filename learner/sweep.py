@@ -263,6 +263,7 @@ class TrialRecord:
     success_rate: float | None = None
     error: str | None = None
     attempts: list[dict] = field(default_factory=list)  # {attempt, node_id, hostname, pid, first_epoch, ...}
+    earlier: list[dict] = field(default_factory=list)  # the attempts of earlier runs of the command, oldest first
 
 
 @dataclass
@@ -291,8 +292,9 @@ def run_sweep(spec: SweepSpec, on_event: Callable[[dict], None] | None = None, p
     out = Path(spec.out)
     out.mkdir(parents=True, exist_ok=True)
     records = {}
+    history = _earlier_attempts(out)
     for t in plan(spec):
-        rec = records[t.name] = TrialRecord(t.run_dir, epoch=last_epoch(t.run_dir))
+        rec = records[t.name] = TrialRecord(t.run_dir, epoch=last_epoch(t.run_dir), earlier=history.get(t.name, []))
         rec.epochs = trial_config(spec, t)[0].epochs
     for t in finished:
         records[t.name].status = "skipped"
@@ -441,6 +443,11 @@ class _Driver:
         """Ctrl-C / SIGTERM: cancel every trial in flight (each loses only the epoch in progress)."""
         import ray
 
+        if self.board is not None:
+            try:  # the epochs the trials finished since the last look belong in the record
+                self._drain()
+            except Exception:
+                pass
         for ref, (trial, _) in list(self.inflight.items()):
             try:
                 ray.cancel(ref, force=True)
@@ -448,6 +455,8 @@ class _Driver:
                 pass
             rec = self.records[trial.name]
             rec.status = "interrupted"
+            if rec.attempts and "outcome" not in rec.attempts[-1]:
+                rec.attempts[-1]["outcome"] = "interrupted"
         self.inflight.clear()
 
     def write(self) -> None:
@@ -466,6 +475,16 @@ def _cause_line(exc) -> str:
 
 def read_record(out) -> dict:
     return json.loads((Path(out) / RECORD).read_text())
+
+
+def _earlier_attempts(out: Path) -> dict[str, list[dict]]:
+    """Each trial's attempts in the sweep.json an earlier run of the command left (none if it is unreadable:
+    the history is a record, never a reason not to run)."""
+    try:
+        trials = read_record(out)["trials"]
+        return {name: [*t.get("earlier", []), *t.get("attempts", [])] for name, t in trials.items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
 
 
 class ProgressView:

@@ -194,7 +194,11 @@ def test_an_interrupted_sweep_continues_and_trains_nothing_twice(local_ray, tmp_
         assert rec.status == ("skipped" if n == 6 else "finished") and rec.epoch == 6
         if n < 6:
             assert [a["first_epoch"] for a in rec.attempts] == [n + 1], (name, n, rec.attempts)
-    assert {r.status for r in run_sweep(spec).trials.values()} == {"skipped"}
+        if n:  # the interrupted attempt is kept: where it ran, and that it was interrupted
+            assert rec.earlier[-1]["outcome"] == "interrupted" and rec.earlier[-1]["pid"] != rec.attempts[0]["pid"]
+    again = run_sweep(spec).trials
+    assert {r.status for r in again.values()} == {"skipped"}
+    assert all(again[n].earlier == [*res.trials[n].earlier, *res.trials[n].attempts] for n in again)
 
 
 def _cli(spec: SweepSpec) -> list[str]:
