@@ -356,8 +356,13 @@ def frame_rate(timestamps_us) -> float:
     """Mean rate from the frames' own timestamps (0.0 for fewer than two frames)."""
     if len(timestamps_us) < 2:
         return 0.0
-    span = float(timestamps_us[-1]) - float(timestamps_us[0])
-    return (len(timestamps_us) - 1) * 1e6 / span if span > 0 else 0.0
+    return _rate(len(timestamps_us), timestamps_us[0], timestamps_us[-1])
+
+
+def _rate(n: int, first_us, last_us) -> float:
+    """n frames from first_us to last_us: their mean rate per second (0.0 without a span)."""
+    span = float(last_us) - float(first_us)
+    return (n - 1) * 1e6 / span if n > 1 and span > 0 else 0.0
 
 
 def read_text(path: str | Path) -> str:
@@ -391,31 +396,39 @@ def load_recording(path: str | Path, keep_raw: bool = True) -> LeapRecording:
         raise SourceError(f"{path}: JSON nested too deeply to be a Leap recording") from None
     if isinstance(doc, dict) and "frames" in doc:
         return _parse_playback(path, doc, keep_raw)
-    if isinstance(doc, dict) and ("version" in doc or "hands" in doc or "timestamp" in doc):
+    if _stream_shaped(doc):
         return _parse_stream(path, text, keep_raw)
     raise SourceError(f"{path}: not a Leap recording (no 'frames' and not a protocol-{PROTOCOL_VERSION} stream)")
 
 
 def _finish(rec: LeapRecording) -> LeapRecording:
-    if not rec.frames:
-        raise SourceError(f"{rec.path}: no frames")
-    if not any(f.hands for f in rec.frames) and rec.nan_hands == 0:
-        raise SourceError(f"{rec.path}: no hands in any of the {len(rec.frames)} frames")
-    if not any(f.hands for f in rec.frames):
-        raise SourceError(f"{rec.path}: no usable hands: every hand of the {len(rec.frames)} frames has NaN positions")
+    _check_hands(rec.path, len(rec.frames), any(f.hands for f in rec.frames), rec.nan_hands)
     return rec
 
 
-def _add_frame(rec: LeapRecording, where: str, d: dict, keep_raw: bool) -> None:
-    """Parse one frame dict into `rec`; a malformed one is a SourceError naming the file and the frame."""
+def _check_hands(path, frames: int, any_hand: bool, nan_hands: int) -> None:
+    """A recording must hold frames, and a usable hand in one of them."""
+    if not frames:
+        raise SourceError(f"{path}: no frames")
+    if not any_hand and nan_hands == 0:
+        raise SourceError(f"{path}: no hands in any of the {frames} frames")
+    if not any_hand:
+        raise SourceError(f"{path}: no usable hands: every hand of the {frames} frames has NaN positions")
+
+
+def _parse_frame(path, where: str, d: dict, keep_raw: bool) -> tuple[HandFrame, int]:
+    """`frame_from_dict` of a file's frame; a malformed one is a SourceError naming the file and the frame."""
     why = frame_problem(d)
     if why is None:
         try:
-            frame, dropped = frame_from_dict(d, keep_raw)
+            return frame_from_dict(d, keep_raw)
         except (TypeError, ValueError, AttributeError, OverflowError) as exc:  # a field frame_problem missed
             why = f"malformed ({type(exc).__name__}: {(str(exc).splitlines() or [''])[0][:120]})"
-    if why is not None:
-        raise SourceError(f"{rec.path}: {where}: {why}")
+    raise SourceError(f"{path}: {where}: {why}")
+
+
+def _add_frame(rec: LeapRecording, where: str, d: dict, keep_raw: bool) -> None:
+    frame, dropped = _parse_frame(rec.path, where, d, keep_raw)
     rec.frames.append(frame)
     rec.dropped.append(dropped)
     rec.nan_hands += dropped
@@ -518,9 +531,13 @@ def is_stream_file(path: str | Path) -> bool:
             first = json.loads(line)
         except (json.JSONDecodeError, RecursionError):
             return False  # a multi-line (pretty-printed) document, or base64
-        return isinstance(first, dict) and "frames" not in first and ("version" in first or "hands" in first
-                                                                        or "timestamp" in first)  # fmt: skip
+        return _stream_shaped(first)
     return False
+
+
+def _stream_shaped(doc) -> bool:
+    """A WebSocket message (a header or a frame), not a playback document."""
+    return isinstance(doc, dict) and "frames" not in doc and ("version" in doc or "hands" in doc or "timestamp" in doc)
 
 
 def stream_frames(path: str | Path, keep_raw: bool = True) -> Iterator[tuple[HandFrame, int]]:
@@ -528,14 +545,7 @@ def stream_frames(path: str | Path, keep_raw: bool = True) -> Iterator[tuple[Han
     not grow with the capture's length. `check_stream` first, so no error surfaces half-way."""
     path = Path(path)
     for where, d in _stream_dicts(path, _file_lines(path)):
-        why = frame_problem(d)
-        if why is None:
-            try:
-                yield frame_from_dict(d, keep_raw)
-                continue
-            except (TypeError, ValueError, AttributeError, OverflowError) as exc:
-                why = f"malformed ({type(exc).__name__}: {(str(exc).splitlines() or [''])[0][:120]})"
-        raise SourceError(f"{path}: {where}: {why}")
+        yield _parse_frame(path, where, d, keep_raw)
 
 
 @dataclass
@@ -551,8 +561,7 @@ class StreamSummary:
 
     @property
     def fps(self) -> float:
-        span = self.last_us - self.first_us
-        return (self.frames - 1) * 1e6 / span if self.frames > 1 and span > 0 else 0.0
+        return _rate(self.frames, self.first_us, self.last_us)
 
 
 def check_stream(path: str | Path) -> StreamSummary:
@@ -569,11 +578,7 @@ def check_stream(path: str | Path) -> StreamSummary:
         nan_frames += dropped > 0
         any_hand = any_hand or bool(frame.hands)
         sides.update(h.side for h in frame.hands)
-    if n == 0:
-        raise SourceError(f"{path}: no frames")
-    if not any_hand:
-        what = "no usable hands: every hand of the" if nan_hands else "no hands in any of the"
-        raise SourceError(f"{path}: {what} {n} frames" + (" has NaN positions" if nan_hands else ""))
+    _check_hands(path, n, any_hand, nan_hands)
     return StreamSummary(n, sides, first, last, nan_frames, nan_hands)
 
 
