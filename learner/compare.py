@@ -54,6 +54,16 @@ def variant_labels(configs: list) -> list[str]:
     return [f"{c.algo} {v}".strip() for c, v in zip(configs, variant_settings(configs), strict=True)]
 
 
+DISPLAY_NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL",
+                 "goal-sagail": "Goal-SAGAIL"}  # fmt: skip
+
+
+def line_names(configs: list) -> list[str]:
+    """`variant_labels` as the tables print them: "Goal-SAGAIL (trivial_return=-4.0)"."""
+    return [f"{DISPLAY_NAMES.get(c.algo, c.algo)} {v}".strip()
+            for c, v in zip(configs, variant_settings(configs), strict=True)]  # fmt: skip
+
+
 def running_mean(y: np.ndarray, k: int) -> np.ndarray:
     """Mean of the last k values at each point (fewer at the start): a few-episode evaluation's noise spread
     over k of them, nothing shifted forward in time."""
@@ -68,7 +78,7 @@ def running_mean(y: np.ndarray, k: int) -> np.ndarray:
 def load_groups(run_dirs, smooth: int = 1) -> dict[tuple[str, str], list[tuple[int, np.ndarray, np.ndarray]]]:
     """(env id, line label) -> [(seed, env steps, success, wall time)] over the given run folders; with
     `smooth` > 1 each run's success is its running mean over that many evaluations."""
-    groups, named = defaultdict(list), defaultdict(list)
+    groups, seen = defaultdict(list), {}
     configs = [read_config(d) for d in run_dirs]
     for d, cfg, label in zip(run_dirs, configs, variant_labels(configs), strict=True):
         if not (Path(d) / "metrics.csv").exists():
@@ -79,12 +89,10 @@ def load_groups(run_dirs, smooth: int = 1) -> dict[tuple[str, str], list[tuple[i
         steps = np.array([float(r["env_steps"]) for r in rows])
         success = running_mean(np.array([float(r["success_rate"]) for r in rows]), smooth)
         wall = float(rows[-1].get("wall_time_s") or "nan")
-        same = [str(o) for o, (seed, *_) in zip(named[(cfg.env_id, label)], groups[(cfg.env_id, label)], strict=True)
-                if seed == cfg.seed]  # fmt: skip
-        if same:  # a record and its live folder, say: one seed counted twice would halve the spread
-            raise ValueError(f"{d} and {same[0]} are both {label} seed {cfg.seed} on {cfg.env_id}; give one of them")
+        first = seen.setdefault((cfg.env_id, label, cfg.seed), d)
+        if first is not d:  # a record and its live folder, say: one seed counted twice would halve the spread
+            raise ValueError(f"{d} and {first} are both {label} seed {cfg.seed} on {cfg.env_id}; give one of them")
         groups[(cfg.env_id, label)].append((cfg.seed, steps, success, wall))
-        named[(cfg.env_id, label)].append(d)
     return dict(groups)
 
 

@@ -192,11 +192,10 @@ def read_config(run_dir) -> TrainConfig:
     path = Path(run_dir) / CONFIG
     if not path.exists():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.json)")
+    text = _checked_text(run_dir, CONFIG)
     try:
-        data = json.loads(_checked_text(run_dir, CONFIG))
+        data = json.loads(text)
     except ValueError as exc:
-        if isinstance(exc, RunRecordError):
-            raise
         raise RunRecordError(f"{path}: not JSON ({exc})") from None
     if not isinstance(data, dict):
         raise RunRecordError(f"{path}: not a run configuration (a JSON {type(data).__name__})")

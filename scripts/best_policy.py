@@ -20,10 +20,15 @@ from learner.evaluate import evaluate_run
 from learner.runs import read_metrics
 
 
+def centred_means(success: np.ndarray, window: int) -> np.ndarray:
+    """Each epoch's mean logged success over the `window` epochs centred on it (fewer at the ends)."""
+    half = window // 2
+    return np.array([success[max(0, i - half) : i + half + 1].mean() for i in range(len(success))])
+
+
 def candidate_epochs(epochs: np.ndarray, success: np.ndarray, window: int, k: int, saved: set[int]) -> list[int]:
     """The k saved epochs with the highest centred `window`-epoch mean of logged success (ties: later first)."""
-    half = window // 2
-    means = np.array([success[max(0, i - half) : i + half + 1].mean() for i in range(len(success))])
+    means = centred_means(success, window)
     order = sorted(range(len(epochs)), key=lambda i: (-means[i], -epochs[i]))
     return [int(epochs[i]) for i in order if int(epochs[i]) in saved][:k]
 
@@ -48,14 +53,14 @@ def main(argv=None) -> int:
     if not saved:
         raise SystemExit(f"best_policy: {run}/policies holds no saved policy")
     picks = candidate_epochs(epochs, success, args.window, args.candidates, saved)
+    means = centred_means(success, args.window)
     print(f"| epoch | env steps | logged success ({args.window}-epoch mean) | success on {args.episodes} episodes |")
     print("|---|---|---|---|")
     best = None
     for e in picks:
         i = int(np.flatnonzero(epochs == e)[0])
-        logged = success[max(0, i - args.window // 2) : i + args.window // 2 + 1].mean()
         result = evaluate_run(run, episodes=args.episodes, seed=args.seed, epoch=e)
-        print(f"| {e} | {int(rows[i]['env_steps']):,} | {logged:.2f} | {result.success_rate:.2f} |", flush=True)
+        print(f"| {e} | {int(rows[i]['env_steps']):,} | {means[i]:.2f} | {result.success_rate:.2f} |", flush=True)
         if best is None or result.success_rate > best[1]:
             best = (e, result.success_rate)
     print(f"best epoch {best[0]} (success {best[1]:.2f} on {args.episodes} episodes, seed {args.seed})")

@@ -21,10 +21,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from learner.compare import variant_settings
+from learner.compare import line_names
 from learner.runs import read_config, read_metrics
-
-NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
 
 
 def first_sustained(steps: list[int], success: list[float], level: float) -> int | None:
@@ -107,8 +105,7 @@ def main(argv=None) -> int:
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     by_name = defaultdict(list)  # a method is a line of `sagail compare`: algorithm plus differing settings
-    for (cfg, rows), settings in zip(runs, variant_settings([cfg for cfg, _ in runs]), strict=True):
-        name = f"{NAMES.get(cfg.algo, cfg.algo)} {settings}".strip()
+    for (cfg, rows), name in zip(runs, line_names([cfg for cfg, _ in runs]), strict=True):
         print("| " + " | ".join(row_cells(cfg, name, rows, marks, args.levels, args.window)) + " |")
         by_name[name].append(rows)
     for name, seed_rows in by_name.items():

@@ -32,10 +32,9 @@ from collections import defaultdict
 
 import numpy as np
 
-from learner.compare import variant_settings
+from learner.compare import line_names, running_mean
 from learner.runs import read_config, read_metrics
 
-NAMES = {"ddpg-her": "DDPG+HER", "ddpgfd-her": "DDPGfD+HER", "goal-gail": "Goal-GAIL", "goal-sagail": "Goal-SAGAIL"}
 STAGES = {"early": (0.0, 0.25), "intermediate": (0.25, 0.75), "late": (0.75, 1.0), "final": (0.8, 1.0)}
 MARKS = {"25%": (0.15, 0.25), "50%": (0.4, 0.5), "75%": (0.65, 0.75), "100%": (0.9, 1.0)}  # the last 10% before each
 LEVELS = (0.2, 0.3, 0.4)
@@ -119,48 +118,55 @@ def steps_to_level(rows: list[dict], level: float, running: int = RUNNING) -> in
     success = np.array([float(r["success_rate"]) for r in rows])
     if len(success) < running:
         return None
-    means = np.convolve(success, np.ones(running) / running, mode="valid")
+    means = running_mean(success, running)[running - 1 :]  # full windows only
     hit = np.flatnonzero(means >= level - 1e-9)
     return int(rows[hit[0] + running - 1]["env_steps"]) if len(hit) else None
 
 
-def mark_rows(run_dirs, budget: int) -> list[list[str]]:
+def read_runs(run_dirs) -> list[tuple[str, object, list[dict]]]:
+    """(line name, config, metrics rows) of each run, read once; one seed of a line given twice is refused."""
+    configs = [read_config(d) for d in run_dirs]
+    seen: set[tuple[str, int]] = set()
+    runs = []
+    for d, cfg, name in zip(run_dirs, configs, line_names(configs), strict=True):
+        if (name, cfg.seed) in seen:
+            raise SystemExit(f"paper_claims: two runs of {name} with seed {cfg.seed} ({d})")
+        seen.add((name, cfg.seed))
+        runs.append((name, cfg, read_metrics(d)))
+    return runs
+
+
+def mark_rows(runs, budget: int) -> list[list[str]]:
     """Per run, then per line (mean ± std over its seeds): success over the 10% of the budget before each
     mark, and env steps to each level (a 10-evaluation running mean)."""
-    configs = [read_config(d) for d in run_dirs]
     per_line: dict[str, list[tuple[list, list]]] = defaultdict(list)
     out = []
-    for d, cfg, settings in zip(run_dirs, configs, variant_settings(configs), strict=True):
-        name = f"{NAMES.get(cfg.algo, cfg.algo)} {settings}".strip()
-        rows = read_metrics(d)
+    for name, cfg, rows in runs:
         marks = [m.mean if m else None for m in stage_means(rows, cfg.n_test_episodes, budget, MARKS).values()]
         reach = [steps_to_level(rows, lv) for lv in LEVELS]
         per_line[name].append((marks, reach))
         out.append([name, str(cfg.seed), f"{int(rows[-1]['env_steps']):,}" if rows else "0"]
                    + ["–" if m is None else f"{m:.2f}" for m in marks]
                    + ["–" if r is None else f"{r:,}" for r in reach])  # fmt: skip
-    for name, runs in per_line.items():
-        if len(runs) < 2:
+    for name, line in per_line.items():
+        if len(line) < 2:
             continue
-        cells = [f"{name} (mean ± std)", f"{len(runs)} seeds", ""]
+        cells = [f"{name} (mean ± std)", f"{len(line)} seeds", ""]
         for k in range(len(MARKS)):
-            vals = [m[k] for m, _ in runs]
+            vals = [m[k] for m, _ in line]
             cells.append("–" if None in vals else f"{np.mean(vals):.2f} ± {np.std(vals):.2f}")
         for k in range(len(LEVELS)):
-            vals = [r[k] for _, r in runs]
+            vals = [r[k] for _, r in line]
             cells.append("–" if None in vals else f"{np.mean(vals):,.0f}")
         out.append(cells)
     return out
 
 
-def load_lines(run_dirs, budget: int) -> dict[str, dict[int, dict]]:
-    configs = [read_config(d) for d in run_dirs]
+def load_lines(runs, budget: int) -> dict[str, dict[int, dict]]:
+    """{line: {seed: stage means}} of `read_runs`' runs."""
     lines: dict[str, dict[int, dict]] = defaultdict(dict)
-    for d, cfg, settings in zip(run_dirs, configs, variant_settings(configs), strict=True):
-        name = f"{NAMES.get(cfg.algo, cfg.algo)} {settings}".strip()
-        if cfg.seed in lines[name]:
-            raise SystemExit(f"paper_claims: two runs of {name} with seed {cfg.seed} ({d})")
-        lines[name][cfg.seed] = stage_means(read_metrics(d), cfg.n_test_episodes, budget)
+    for name, cfg, rows in runs:
+        lines[name][cfg.seed] = stage_means(rows, cfg.n_test_episodes, budget)
     return dict(lines)
 
 
@@ -170,7 +176,8 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, required=True, help="env steps of the whole run (the stages' 100%%)")
     ap.add_argument("--z", type=float, default=2.0, help="standard errors a difference needs to count")
     args = ap.parse_args(argv)
-    lines = load_lines(args.runs, args.budget)
+    runs = read_runs(args.runs)
+    lines = load_lines(runs, args.budget)
 
     print("| line | seed | " + " | ".join(f"{k} ({a:.0%}-{b:.0%}]" for k, (a, b) in STAGES.items()) + " |")
     print("|---|---|" + "---|" * len(STAGES))
@@ -182,7 +189,7 @@ def main(argv=None) -> int:
     head = ["line", "seed", "env steps"] + [f"@{k}" for k in MARKS] + [f"steps to {lv:g}" for lv in LEVELS]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    for cells in mark_rows(args.runs, args.budget):
+    for cells in mark_rows(runs, args.budget):
         print("| " + " | ".join(cells) + " |")
     print()
     print("| claim | holds in | per seed |")

@@ -21,7 +21,7 @@ def run(root: Path, algo: str, seed: int, stages: list[float], trivial: float | 
 
 
 def verdicts(mod, runs) -> dict[str, dict[int, bool | None]]:
-    lines = mod.load_lines(runs, 20_000)
+    lines = mod.load_lines(mod.read_runs(runs), 20_000)
     return {claim: {s: v[0] for s, v in per_seed.items()} for claim, per_seed in mod.judge(lines, 2.0)}
 
 
@@ -37,7 +37,7 @@ def test_stage_means_and_the_claims_they_decide(tmp_path, paper_claims):
         run(tmp_path, "goal-gail", 1, [0.3, 0.6, 0.7, 0.6]),
         run(tmp_path, "goal-sagail", 1, [0.6, 0.9, 0.8, 0.5]),
     ]
-    lines = paper_claims.load_lines(runs, 20_000)
+    lines = paper_claims.load_lines(paper_claims.read_runs(runs), 20_000)
     m = lines["DDPG+HER"][0]
     assert [round(m[k].mean, 3) for k in ("early", "intermediate", "late", "final")] == [0.0, 0.4, 0.9, 0.9]
     assert m["intermediate"].episodes == 10 * 10
@@ -70,7 +70,7 @@ def test_a_stage_not_yet_logged_leaves_the_claim_open_and_variants_are_own_lines
 
 def test_marks_and_steps_to_levels(tmp_path, paper_claims):
     runs = [run(tmp_path, "ddpg-her", 0, [0.0, 0.2, 0.6, 0.9]), run(tmp_path, "ddpg-her", 1, [0.0, 0.2, 0.6, 0.7])]
-    rows = paper_claims.mark_rows(runs, 20_000)
+    rows = paper_claims.mark_rows(paper_claims.read_runs(runs), 20_000)
     # marks: the mean over the 10% before 25/50/75/100%; levels: a 10-evaluation running mean
     # (epochs 3-12 average 0.22, 5-14 0.34, 6-15 0.40)
     assert rows[0] == ["DDPG+HER", "0", "20,000", "0.00", "0.20", "0.60", "0.90", "12,000", "14,000", "15,000"]
