@@ -14,14 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="folder for compare.png and summary.csv (default: RUNS_PARENT/compare)")
     p.add_argument("--demos", metavar="DIR", help="draw these demos' own success level (share of demos whose "
                    "last step succeeds) as a dashed line")  # fmt: skip
-    p.add_argument(
-        "--smooth",
-        type=int,
-        default=1,
-        metavar="K",
-        help="curves and table from each run's "
-        "running mean over K evaluations (runs with few test episodes an epoch; default 1: as logged)",
-    )
+    p.add_argument("--smooth", type=int, default=1, metavar="K",
+                   help="curves and table from each run's running mean over K evaluations (for runs with few "
+                   "test episodes an epoch; default 1: as logged)")  # fmt: skip
 
 
 def run(args) -> int:
