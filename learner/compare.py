@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from collections import defaultdict
 from pathlib import Path
 
@@ -91,6 +92,8 @@ def load_groups(run_dirs, smooth: int = 1) -> dict[tuple[str, str], list[tuple[i
         wall = float(rows[-1].get("wall_time_s") or "nan")
         first = seen.setdefault((cfg.env_id, label, cfg.seed), d)
         if first is not d:  # a record and its live folder, say: one seed counted twice would halve the spread
+            if os.path.realpath(d) == os.path.realpath(first):
+                raise ValueError(f"run {d} is named twice (also as {first}); name each run once")
             raise ValueError(f"{d} and {first} are both {label} seed {cfg.seed} on {cfg.env_id}; give one of them")
         groups[(cfg.env_id, label)].append((cfg.seed, steps, success, wall))
     return dict(groups)

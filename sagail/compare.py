@@ -24,12 +24,6 @@ def run(args) -> int:
 
     if args.smooth < 1:
         raise UserError(f"--smooth {args.smooth}: must be at least 1")
-    seen: dict[str, str] = {}
-    for d in args.run_dirs:  # one run named twice would count as two seeds
-        key = os.path.realpath(d)
-        if key in seen:
-            raise UserError(f"run {d} is named twice (also as {seen[key]}); name each run once")
-        seen[key] = d
     parents = [os.path.dirname(os.path.abspath(d)) for d in args.run_dirs]
     out = args.out or Path(os.path.commonpath(parents)) / "compare"
     table, plot = compare_runs(args.run_dirs, out, demos=args.demos, smooth=args.smooth)
