@@ -43,46 +43,24 @@ def lock_holder():
     return hold
 
 
-@pytest.fixture(scope="session")
-def marks():
-    """scripts/compare_marks.py as a module (a script, not part of a package)."""
-    return _script_module(ROOT / "scripts" / "compare_marks.py")
+def _script_fixture(name: str, relpath: str):
+    """A session fixture giving the script at `relpath` as a module (scripts are not part of a package)."""
+
+    @pytest.fixture(scope="session", name=name)
+    def load():
+        return _script_module(ROOT / relpath)
+
+    load.__doc__ = f"{relpath} as a module."
+    return load
 
 
-@pytest.fixture(scope="session")
-def window_means():
-    """scripts/window_means.py as a module."""
-    return _script_module(ROOT / "scripts" / "window_means.py")
-
-
-@pytest.fixture(scope="session")
-def ship_records():
-    """scripts/ship_records.py as a module."""
-    return _script_module(ROOT / "scripts" / "ship_records.py")
-
-
-@pytest.fixture(scope="session")
-def paper_claims():
-    """scripts/paper_claims.py as a module."""
-    return _script_module(ROOT / "scripts" / "paper_claims.py")
-
-
-@pytest.fixture(scope="session")
-def best_policy():
-    """scripts/best_policy.py as a module."""
-    return _script_module(ROOT / "scripts" / "best_policy.py")
-
-
-@pytest.fixture(scope="session")
-def trivial_check():
-    """scripts/trivial_check.py as a module."""
-    return _script_module(ROOT / "scripts" / "trivial_check.py")
-
-
-@pytest.fixture(scope="session")
-def learnability_probe():
-    """benchmarks/learnability_probe.py as a module."""
-    return _script_module(ROOT / "benchmarks" / "learnability_probe.py")
+marks = _script_fixture("marks", "scripts/compare_marks.py")
+window_means = _script_fixture("window_means", "scripts/window_means.py")
+ship_records = _script_fixture("ship_records", "scripts/ship_records.py")
+paper_claims = _script_fixture("paper_claims", "scripts/paper_claims.py")
+best_policy = _script_fixture("best_policy", "scripts/best_policy.py")
+trivial_check = _script_fixture("trivial_check", "scripts/trivial_check.py")
+learnability_probe = _script_fixture("learnability_probe", "benchmarks/learnability_probe.py")
 
 
 def _script_module(path):
