@@ -46,12 +46,11 @@ def lock_holder():
 def _script_fixture(name: str, relpath: str):
     """A session fixture giving the script at `relpath` as a module (scripts are not part of a package)."""
 
-    @pytest.fixture(scope="session", name=name)
     def load():
         return _script_module(ROOT / relpath)
 
     load.__doc__ = f"{relpath} as a module."
-    return load
+    return pytest.fixture(scope="session", name=name)(load)
 
 
 marks = _script_fixture("marks", "scripts/compare_marks.py")
