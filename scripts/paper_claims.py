@@ -18,6 +18,12 @@ The claims, as this script reads them (each Goal-SAGAIL line is judged on its ow
 - C5 DDPGfD+HER ends lowest: behind every other line at the final level;
 - C6 Goal-SAGAIL's final level matches DDPG+HER's: level or ahead at the final level.
 A claim holds in a seed when every comparison it needs does; "–" when a run it needs has not logged the stage.
+Across seeds a claim is "holds" when it holds in every seed judged, "does not hold" when in none, and
+"undecided" when the seeds disagree or fewer than `--min-seeds` (3) are judged: the case in which the
+experiment asks for more seeds (five in the paper).
+
+A third table pairs each comparison by seed: the difference of the two lines' stage means in each seed, and its
+mean ± standard error over the seeds (the seed-to-seed spread, which the per-seed binomial test leaves out).
 
 A second table gives success at 25/50/75/100% of the budget (each the mean over the 10% of the budget before
 it: ~37 evaluations, not one) and the env steps at which a 10-evaluation running mean first reaches each level,
@@ -113,6 +119,34 @@ def judge(lines: dict[str, dict[int, dict]], z: float) -> list[tuple[str, dict[i
     return [(claim, {seed: check(pairs, seed) for seed in seeds}) for claim, pairs in claims(lines).items()]
 
 
+def across_seeds(per_seed: dict[int, tuple[bool | None, str]], min_seeds: int) -> str:
+    """One claim's verdict over the seeds that could judge it (see the module docstring)."""
+    known = [v for v, _ in per_seed.values() if v is not None]
+    if len(known) >= min_seeds and all(known):
+        return "holds"
+    if len(known) >= min_seeds and not any(known):
+        return "does not hold"
+    return "undecided"
+
+
+def paired(lines: dict[str, dict[int, dict]]) -> list[tuple[str, str, str, dict[int, float]]]:
+    """[(line a, line b, stage, {seed: a's stage mean minus b's})] for each comparison a claim makes, once each,
+    over the seeds in which both lines logged the stage."""
+    out, seen = [], set()
+    for pairs in claims(lines).values():
+        for a, b, stage, _ in pairs:
+            if (a, b, stage) in seen:
+                continue
+            seen.add((a, b, stage))
+            got = {}
+            for seed, means in lines.get(a, {}).items():
+                va, vb = means.get(stage), lines.get(b, {}).get(seed, {}).get(stage)
+                if va is not None and vb is not None:
+                    got[seed] = va.mean - vb.mean
+            out.append((a, b, stage, dict(sorted(got.items()))))
+    return out
+
+
 def steps_to_level(rows: list[dict], level: float, running: int = RUNNING) -> int | None:
     """First env-step count at which the mean of the last `running` evaluations reaches `level`."""
     success = np.array([float(r["success_rate"]) for r in rows])
@@ -175,6 +209,7 @@ def main(argv=None) -> int:
     ap.add_argument("runs", nargs="+")
     ap.add_argument("--budget", type=int, required=True, help="env steps of the whole run (the stages' 100%%)")
     ap.add_argument("--z", type=float, default=2.0, help="standard errors a difference needs to count")
+    ap.add_argument("--min-seeds", type=int, default=3, help="seeds a claim needs before it is decided")
     args = ap.parse_args(argv)
     runs = read_runs(args.runs)
     lines = load_lines(runs, args.budget)
@@ -192,14 +227,23 @@ def main(argv=None) -> int:
     for cells in mark_rows(runs, args.budget):
         print("| " + " | ".join(cells) + " |")
     print()
-    print("| claim | holds in | per seed |")
-    print("|---|---|---|")
+    print("| claim | holds in | across seeds | per seed |")
+    print("|---|---|---|---|")
     for claim, per_seed in judge(lines, args.z):
         known = {s: v for s, v in per_seed.items() if v[0] is not None}
         holds = sum(v[0] for v in known.values())
         text = "; ".join(f"s{s}: {'yes' if v[0] else 'no'} ({v[1]})" for s, v in known.items()) or "–"
         count = f"{holds} of {len(known)} seeds" if known else "no seed yet"
-        print(f"| {claim} | {count} | {text} |")
+        print(f"| {claim} | {count} | {across_seeds(per_seed, args.min_seeds)} | {text} |")
+    print()
+    print("| a − b | stage | seeds | mean ± s.e. over seeds | per seed |")
+    print("|---|---|---|---|---|")
+    for a, b, stage, diffs in paired(lines):
+        d = np.array(list(diffs.values()))
+        se = f" ± {d.std(ddof=1) / math.sqrt(len(d)):.3f}" if len(d) > 1 else ""
+        mean = f"{d.mean():+.3f}{se}" if len(d) else "–"
+        text = "; ".join(f"s{s}: {v:+.3f}" for s, v in diffs.items()) or "–"
+        print(f"| {a} − {b} | {stage} | {len(d)} | {mean} | {text} |")
     return 0
 
 

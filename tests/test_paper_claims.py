@@ -77,3 +77,23 @@ def test_marks_and_steps_to_levels(tmp_path, paper_claims):
     assert rows[1][3:7] == ["0.00", "0.20", "0.60", "0.70"]
     assert rows[2][:2] == ["DDPG+HER (mean ± std)", "2 seeds"] and rows[2][6] == "0.80 ± 0.10"
     assert rows[2][7:] == ["12,000", "14,000", "15,000"]
+
+
+def test_across_seeds_a_claim_is_decided_only_when_enough_seeds_agree(tmp_path, paper_claims, capsys):
+    runs = [run(tmp_path, "ddpg-her", s, [0.0, 0.2, 0.6, 0.9]) for s in range(3)]
+    runs += [run(tmp_path, "goal-gail", s, [0.3, 0.6 + 0.05 * s, 0.7, y]) for s, y in enumerate([0.6, 0.6, 0.9])]
+    lines = paper_claims.load_lines(paper_claims.read_runs(runs), 20_000)
+    judged = dict(paper_claims.judge(lines, 2.0))
+    c3, c4 = "C3 Goal-GAIL ahead of DDPG+HER in the intermediate stage", "C4 Goal-GAIL ends below DDPG+HER"
+    assert paper_claims.across_seeds(judged[c3], 3) == "holds"  # ahead in every seed
+    assert paper_claims.across_seeds(judged[c3], 4) == "undecided"  # too few seeds
+    assert paper_claims.across_seeds(judged[c4], 3) == "undecided"  # s2 ends level: the seeds disagree
+    assert paper_claims.across_seeds({0: (False, ""), 1: (False, ""), 2: (False, ""), 3: (None, "–")}, 3) == (
+        "does not hold"
+    )
+    diffs = {(a, b, st): d for a, b, st, d in paper_claims.paired(lines)}
+    mid = diffs[("Goal-GAIL", "DDPG+HER", "intermediate")]  # (0.6 + 0.05 s + 0.7) / 2 against 0.4
+    assert [round(v, 3) for v in mid.values()] == [0.25, 0.275, 0.3] and list(mid) == [0, 1, 2]
+    assert paper_claims.main([*runs, "--budget", "20000"]) == 0
+    out = capsys.readouterr().out
+    assert "| Goal-GAIL − DDPG+HER | intermediate | 3 | +0.275 ± 0.014 | s0: +0.250; s1: +0.275; s2: +0.300 |" in out
