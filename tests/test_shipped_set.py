@@ -1,6 +1,6 @@
 """The shipped demo sets stay reproducible: the teleoperation set's command gives its first episode back
-(every integer, flag and string exactly, floats to 1e-9: on another CPU numpy's SIMD math rounds the last bits
-differently, 5e-13 at most on an AVX2 EPYC against the AVX-512 Xeon that recorded it), and its files
+(every integer, flag and string exactly, floats to FLOAT_TOL: on another CPU numpy's SIMD math rounds the last
+bits differently, and the contacts amplify that over an episode), and its files
 re-simulate exactly with this version of the env; the Fetch expert sets load, analyse as shipped, and re-run
 in MuJoCo (when the gymrobotics extra is there); the EggRotate expert's snapshot records the first attempts of
 its two sessions (EggRotate, and BlockRotateXYZ with `--env`) again."""
@@ -17,6 +17,10 @@ from teleop.record import RecordConfig, record
 from teleop.replay import resimulate
 
 SET = Path(__file__).resolve().parents[1] / "recordings" / "teleop-z-200"
+# Against the AVX-512 Xeon that recorded the set: 0 there, 5e-13 at most on an AVX2 EPYC, and on an AVX-512
+# EPYC (Zen 5) 1e-16 from step 5 grown by the contacts to 4.6e-9 at step 36 of the first episode: 1e-6 leaves
+# 200x room over that and still holds every value of the episode to its sixth decimal.
+FLOAT_TOL = 1e-6
 
 
 def test_the_set_is_complete_and_loads():
@@ -42,7 +46,7 @@ def test_the_recording_command_reproduces_the_first_episode(tmp_path):
 
 
 def assert_same(got, want, where: str) -> None:
-    """Equal in structure and every non-float; floats within 1e-9 (the last bits of SIMD math vary by CPU)."""
+    """Equal in structure and every non-float; floats within FLOAT_TOL (the last bits of SIMD math vary by CPU)."""
     if isinstance(want, dict):
         assert isinstance(got, dict) and got.keys() == want.keys(), where
         for k in want:
@@ -52,7 +56,7 @@ def assert_same(got, want, where: str) -> None:
         for i, (g, w) in enumerate(zip(got, want, strict=True)):
             assert_same(g, w, f"{where}[{i}]")
     elif isinstance(want, float):
-        assert isinstance(got, float) and abs(got - want) <= 1e-9, f"{where}: {got} != {want}"
+        assert isinstance(got, float) and abs(got - want) <= FLOAT_TOL, f"{where}: {got} != {want}"
     else:
         assert type(got) is type(want) and got == want, f"{where}: {got!r} != {want!r}"
 
