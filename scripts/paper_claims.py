@@ -22,12 +22,12 @@ Across seeds a claim is "holds" when it holds in every seed judged, "does not ho
 "undecided" when the seeds disagree or fewer than `--min-seeds` (3) are judged: the case in which the
 experiment asks for more seeds (five in the paper).
 
-A third table pairs each comparison by seed: the difference of the two lines' stage means in each seed, and its
-mean ± standard error over the seeds (the seed-to-seed spread, which the per-seed binomial test leaves out).
-
 A second table gives success at 25/50/75/100% of the budget (each the mean over the 10% of the budget before
 it: ~37 evaluations, not one) and the env steps at which a 10-evaluation running mean first reaches each level,
 per run and as mean ± std over a line's seeds (a mean of steps only where every seed got there).
+
+A third table pairs each comparison by seed: the difference of the two lines' stage means in each seed, and its
+mean ± standard error over the seeds (the seed-to-seed spread, which the per-seed binomial test leaves out).
 """
 
 from __future__ import annotations
