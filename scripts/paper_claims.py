@@ -18,9 +18,11 @@ The claims, as this script reads them (each Goal-SAGAIL line is judged on its ow
 - C5 DDPGfD+HER ends lowest: behind every other line at the final level;
 - C6 Goal-SAGAIL's final level matches DDPG+HER's: level or ahead at the final level.
 A claim holds in a seed when every comparison it needs does; "–" when a run it needs has not logged the stage.
-Across seeds a claim is "holds" when it holds in every seed judged, "does not hold" when in none, and
-"undecided" when the seeds disagree or fewer than `--min-seeds` (3) are judged: the case in which the
-experiment asks for more seeds (five in the paper).
+Across seeds a claim is "holds" when it holds in at least `--agree` (0.8) of the seeds judged, "does not hold"
+when it fails in that share, and "undecided" otherwise or when fewer than `--min-seeds` (3) are judged: the case
+in which the experiment asks for more seeds (five in the paper). With 0.8, three or four seeds must all agree and
+five decide with one seed against (4 of 5); a 3-2 split stays undecided. The rule is fixed before seeds 3-4 are
+read, so they cannot choose it.
 
 A second table gives success at 25/50/75/100% of the budget (each the mean over the 10% of the budget before
 it: ~37 evaluations, not one) and the env steps at which a 10-evaluation running mean first reaches each level,
@@ -119,12 +121,15 @@ def judge(lines: dict[str, dict[int, dict]], z: float) -> list[tuple[str, dict[i
     return [(claim, {seed: check(pairs, seed) for seed in seeds}) for claim, pairs in claims(lines).items()]
 
 
-def across_seeds(per_seed: dict[int, tuple[bool | None, str]], min_seeds: int) -> str:
+def across_seeds(per_seed: dict[int, tuple[bool | None, str]], min_seeds: int, agree: float = 0.8) -> str:
     """One claim's verdict over the seeds that could judge it (see the module docstring)."""
     known = [v for v, _ in per_seed.values() if v is not None]
-    if len(known) >= min_seeds and all(known):
+    if len(known) < min_seeds:
+        return "undecided"
+    share = sum(known) / len(known)
+    if share >= agree:
         return "holds"
-    if len(known) >= min_seeds and not any(known):
+    if 1 - share >= agree:
         return "does not hold"
     return "undecided"
 
@@ -210,6 +215,7 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, required=True, help="env steps of the whole run (the stages' 100%%)")
     ap.add_argument("--z", type=float, default=2.0, help="standard errors a difference needs to count")
     ap.add_argument("--min-seeds", type=int, default=3, help="seeds a claim needs before it is decided")
+    ap.add_argument("--agree", type=float, default=0.8, help="share of the judged seeds that decides a claim")
     args = ap.parse_args(argv)
     runs = read_runs(args.runs)
     lines = load_lines(runs, args.budget)
@@ -234,7 +240,7 @@ def main(argv=None) -> int:
         holds = sum(v[0] for v in known.values())
         text = "; ".join(f"s{s}: {'yes' if v[0] else 'no'} ({v[1]})" for s, v in known.items()) or "–"
         count = f"{holds} of {len(known)} seeds" if known else "no seed yet"
-        print(f"| {claim} | {count} | {across_seeds(per_seed, args.min_seeds)} | {text} |")
+        print(f"| {claim} | {count} | {across_seeds(per_seed, args.min_seeds, args.agree)} | {text} |")
     print()
     print("| a − b | stage | seeds | mean ± s.e. over seeds | per seed |")
     print("|---|---|---|---|---|")

@@ -91,6 +91,13 @@ def test_across_seeds_a_claim_is_decided_only_when_enough_seeds_agree(tmp_path, 
     assert paper_claims.across_seeds({0: (False, ""), 1: (False, ""), 2: (False, ""), 3: (None, "–")}, 3) == (
         "does not hold"
     )
+    five = {seed: (seed != 2, "") for seed in range(5)}  # one seed of five against: decided (4 of 5)
+    assert paper_claims.across_seeds(five, 3) == "holds"
+    assert paper_claims.across_seeds({**five, 3: (False, "")}, 3) == "undecided"  # 3-2
+    assert paper_claims.across_seeds({s: (not v, t) for s, (v, t) in five.items()}, 3) == "does not hold"
+    assert paper_claims.across_seeds({0: (True, ""), 1: (True, ""), 2: (True, ""), 3: (False, "")}, 3) == (
+        "undecided"  # 3 of 4 is below 0.8
+    )
     diffs = {(a, b, st): d for a, b, st, d in paper_claims.paired(lines)}
     mid = diffs[("Goal-GAIL", "DDPG+HER", "intermediate")]  # (0.6 + 0.05 s + 0.7) / 2 against 0.4
     assert [round(v, 3) for v in mid.values()] == [0.25, 0.275, 0.3] and list(mid) == [0, 1, 2]
