@@ -143,7 +143,9 @@ def test_a_failing_run_is_one_line_naming_its_folder_and_the_others_finish(local
 
 
 def test_a_killed_worker_is_restarted_from_its_checkpoint(local_ray, tmp_path, demo_dir):
-    spec = _spec(tmp_path / "sweep", demo_dir, algos=("ddpg-her",), seeds=(3,), sets=("epochs=5", "n_cycles=16"))
+    # 12 epochs: the kill at epoch 1 must land while the run still trains; an idle 2-core machine made 5 epochs
+    # before the event reached the driver, and the SIGKILL hit the idle worker after the run had finished.
+    spec = _spec(tmp_path / "sweep", demo_dir, algos=("ddpg-her",), seeds=(3,), sets=("epochs=12", "n_cycles=16"))
     pids, killed = {}, []
 
     def on_event(ev):  # SIGKILL the worker once it has stored epoch 1 (as an OOM kill or a crash would)
@@ -166,7 +168,7 @@ def test_a_killed_worker_is_restarted_from_its_checkpoint(local_ray, tmp_path, d
                                  threads=1, quiet=True)  # fmt: skip
     train(cfg, explicit=explicit)
     whole = _rows(tmp_path / "whole")
-    assert _rows(tmp_path / "sweep" / "ddpg-her-s3") == whole and len(whole) == 5
+    assert _rows(tmp_path / "sweep" / "ddpg-her-s3") == whole and len(whole) == 12
 
 
 def test_an_interrupted_sweep_continues_and_trains_nothing_twice(local_ray, tmp_path, demo_dir):
