@@ -21,8 +21,8 @@ A claim holds in a seed when every comparison it needs does; "–" when a run it
 Across seeds a claim is "holds" when it holds in at least `--agree` (0.8) of the seeds judged, "does not hold"
 when it fails in that share, and "undecided" otherwise or when fewer than `--min-seeds` (3) are judged: the case
 in which the experiment asks for more seeds (five in the paper). With 0.8, three or four seeds must all agree and
-five decide with one seed against (4 of 5); a 3-2 split stays undecided. The rule is fixed before seeds 3-4 are
-read, so they cannot choose it.
+five decide with one seed against (4 of 5); a 3-2 split stays undecided. Fix the share before reading
+the extra seeds, so that they cannot choose it.
 
 A second table gives success at 25/50/75/100% of the budget (each the mean over the 10% of the budget before
 it: ~37 evaluations, not one) and the env steps at which a 10-evaluation running mean first reaches each level,
