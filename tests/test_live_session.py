@@ -151,6 +151,8 @@ def test_device_disconnect_discards_the_attempt_and_resumes(tmp_path, capsys):
 
 def test_ctrl_c_leaves_a_resumable_session(tmp_path):
     out = tmp_path / "s"
+    # A shell's background job inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     with leap_server(real_lines(20.0), speed=1.0) as url:
         timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGINT))
         timer.start()
@@ -158,6 +160,7 @@ def test_ctrl_c_leaves_a_resumable_session(tmp_path):
             rc = main(["record", *COMMON, "--url", url, "--out", str(out), "--display", "none", "--reset-s", "0"])
         finally:
             timer.cancel()
+            signal.signal(signal.SIGINT, previous)
     assert rc == 130
     s = session(out)
     assert s["status"] == "interrupted"
